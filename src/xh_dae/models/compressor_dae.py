@@ -159,8 +159,9 @@ def build_mechanism(structure: Structure) -> Mechanism:
         dl_dot, du_dot = -vy3, vy3
         mem_l = mech.add_state("v_mem_lower", initial=0.0)
         mem_u = mech.add_state("v_mem_upper", initial=0.0)
-        mech.set_state_rhs("v_mem_lower", contact_law.memory_rate(dl, dl_dot, mem_l))
-        mech.set_state_rhs("v_mem_upper", contact_law.memory_rate(du, du_dot, mem_u))
+        ay3 = a[3]
+        mech.set_state_rhs("v_mem_lower", contact_law.memory_rate(dl, dl_dot, -ay3, mem_l))
+        mech.set_state_rhs("v_mem_upper", contact_law.memory_rate(du, du_dot, ay3, mem_u))
         f_low, fd_low = contact_law.contact_force(dl, dl_dot, mem_l, p)
         f_up, fd_up = contact_law.contact_force(du, du_dot, mem_u, p)
         mech.add_force(f_low - f_up, "y3")

@@ -12,10 +12,15 @@ Each contact force follows the continuous law of the Hertz-type family (all with
 * ``flores``:              χ = 8 (1 − e) / (5 e)  (Flores et al. 2011; any restitution).
 
 The force is clipped at zero (a guide never pulls). The approach speed δ̇⁻ is a memory
-state: while a guide is out of contact, ``v_mem`` follows δ̇ with a short time constant;
-inside the contact it is frozen (smooth switch over a band of ``CONTACT_BAND`` of penetration),
-so the damping term uses the speed just before impact as the laws require. Impacts slower
-than ``contact_min_speed`` use that floor (for them the laws' damping term is negligible).
+state. Out of contact it follows δ̇ exactly: its rate is fed forward with δ̈ and any initial
+difference decays with the time constant ``MEMORY_TIME_CONSTANT``,
+``v̇_mem = s(δ) (δ̈ + (δ̇ − v_mem) / τ)``. The switch ``s`` goes from 1 to 0 smoothly over a band
+of ``CONTACT_BAND`` of penetration *centred on* δ = 0, so the memory freezes at the approach
+speed of δ = 0 itself: with δ̈ nearly constant across the band the symmetric switch integrates
+to exactly the speed at its centre (error of order δ̈² b² / δ̇³, below 1e-5 relative for the
+default machine). Tracking alone (no feed-forward) would lag the approach speed by τ δ̈, a few
+per cent for slow re-impacts. Impacts slower than ``contact_min_speed`` use that floor (for
+them the laws' damping term is negligible).
 
 Optional Coulomb friction on the shoe, smoothed: ``F_f = −μ (F_lower + F_upper) tanh(ẋ3 / v_ε)``.
 
@@ -30,9 +35,9 @@ from __future__ import annotations
 
 from ..backend import ops
 
-#: penetration band [m] over which the impact-speed memory switches from tracking to frozen
+#: penetration band [m], centred on δ = 0, over which the impact-speed memory switches from following to frozen
 CONTACT_BAND = 1e-8
-#: time constant [s] with which the memory tracks the approach speed out of contact
+#: time constant [s] with which an initial memory error decays out of contact
 MEMORY_TIME_CONSTANT = 2e-5
 #: smoothing speed [m/s] of the friction law's tanh
 FRICTION_SPEED = 1e-3
@@ -106,13 +111,21 @@ def contact_energy(delta, p):
     return p["contact_stiffness"] * _positive_power(delta, n + 1.0, xp) / (n + 1.0)
 
 
-def memory_rate(delta, delta_dot, v_mem):
-    """d v_mem / dt: track δ̇ out of contact, hold inside (smooth switch over CONTACT_BAND)."""
-    xp = ops(delta, delta_dot, v_mem)
-    # out = 1 for δ <= −band, 0 for δ >= 0, C¹ in between
-    z = xp.fmin(xp.fmax(-delta / CONTACT_BAND, 0.0), 1.0)
+def memory_rate(delta, delta_dot, delta_ddot, v_mem):
+    """d v_mem / dt: follow δ̇ out of contact, hold inside (module doc).
+
+    Parameters
+    ----------
+    delta, delta_dot, delta_ddot
+        Penetration [m] and its first and second time derivatives.
+    v_mem
+        The memory state [m/s].
+    """
+    xp = ops(delta, delta_dot, delta_ddot, v_mem)
+    # s = 1 for δ <= −band/2, 0 for δ >= band/2, C¹ smoothstep in between
+    z = xp.fmin(xp.fmax(0.5 - delta / CONTACT_BAND, 0.0), 1.0)
     out = z * z * (3.0 - 2.0 * z)
-    return out * (delta_dot - v_mem) / MEMORY_TIME_CONSTANT
+    return out * (delta_ddot + (delta_dot - v_mem) / MEMORY_TIME_CONSTANT)
 
 
 def friction_force(normal_total, x3_dot, p):
