@@ -110,6 +110,8 @@ def test_parameter_table_lists_every_parameter_with_value_and_unit(report):
             assert row["value"] == ("true" if v else "false")
         elif isinstance(v, str):
             assert row["value"] == v
+        elif v is None:  # an optional parameter not given (pressure_card)
+            assert row["value"] == "–"
         else:
             assert float(row["value"]) == pytest.approx(v, rel=1e-6)
 

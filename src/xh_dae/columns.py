@@ -25,6 +25,9 @@ F_LOWER = "F_lower [N]"
 F_UPPER = "F_upper [N]"
 F_ROD_TIP = "F_rod_tip [N]"
 DRIVE_TORQUE = "drive torque [N m]"
+#: cylinder pressures as a pressure card and ``xh-synth --write-pressure`` name them
+P_HEAD = "p_head [Pa]"
+P_CRANK = "p_crank [Pa]"
 
 
 def modal(i: int) -> str:

@@ -26,6 +26,8 @@ def _json_default(o):
         return o.tolist()
     if isinstance(o, Path):
         return str(o)
+    if callable(getattr(o, "to_dict", None)):  # e.g. a pressure card in a parameter set
+        return o.to_dict()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 

@@ -155,3 +155,65 @@ def emit(args: argparse.Namespace, summary: dict, line: str) -> None:
     else:
         print(line)
     sys.stdout.flush()
+
+
+def add_pressure_options(p: argparse.ArgumentParser) -> None:
+    """``--pressure-card FILE.csv`` and ``--pressure-units Pa|bar|psi`` (measured cylinder pressure)."""
+    from ..physics.pressure_card import UNITS
+
+    g = p.add_argument_group("measured cylinder pressure")
+    g.add_argument("--pressure-card", default=None, metavar="FILE.csv",
+                   help="pressure over one revolution instead of the polytropic cycle: columns "
+                        "'crank angle [deg]', 'p_head [Pa]' and, double-acting, 'p_crank [Pa]' "
+                        "(absolute; periodic linear interpolation in the crank angle)")
+    g.add_argument("--pressure-units", default=None, choices=tuple(UNITS),
+                   help="unit of the card's pressures (absolute); default: the unit in its column "
+                        "headers ('p_head [bar]'), Pa if they name none")
+
+
+def apply_pressure_card(args: argparse.Namespace, params):
+    """``params`` with the card of ``--pressure-card`` (if given) as its ``pressure_card``.
+
+    Raises
+    ------
+    DataError
+        A bad card (exit code 3), including a card without ``p_crank`` for a double-acting set.
+    """
+    if getattr(args, "pressure_card", None) is None:
+        if getattr(args, "pressure_units", None) is not None:
+            from ..errors import UsageError
+
+            raise UsageError("--pressure-units needs --pressure-card", "give the card: --pressure-card FILE.csv")
+        return params
+    from ..errors import DataError
+    from ..physics.pressure_card import PressureCard
+
+    card = PressureCard.from_csv(args.pressure_card, args.pressure_units)
+    if card.double_acting != bool(params["double_acting"]):
+        if params["double_acting"]:
+            raise DataError(f"pressure card {args.pressure_card} has no 'p_crank [{card.units}]' column, "
+                            f"which the double-acting parameter set {params.name!r} needs",
+                            "add the crank-end pressure as a column 'p_crank [Pa]', or --set double_acting=false")
+        raise DataError(f"pressure card {args.pressure_card} has a p_crank column but the parameter set "
+                        f"{params.name!r} is single-acting",
+                        "remove the p_crank column, or --set double_acting=true")
+    log.info("gas force from %s", card)
+    return params.updated(pressure_card=card)
+
+
+def copy_pressure_card(params, out_dir) -> str | None:
+    """Copy the parameter set's card file into ``out_dir`` as ``pressure_card.csv``; its name or None.
+
+    So that the results folder reproduces the run by itself (``--params out_dir/params.toml``).
+    """
+    from pathlib import Path
+
+    from ..io import atomic_path
+
+    card = params.get("pressure_card")
+    if card is None or not card.source or not Path(card.source).is_file():
+        return None
+    data = Path(card.source).read_bytes()
+    with atomic_path(Path(out_dir) / "pressure_card.csv") as tmp:
+        tmp.write_bytes(data)
+    return "pressure_card.csv"

@@ -6,6 +6,8 @@ Writes into the output directory (a fresh ``./xh_out/sim-<time>/`` by default):
 * ``summary.json``   — resolved parameters, jump angles [deg], their sensitivity to
   subsidence [deg/mm], rod-load reversal, versions and the command line;
 * ``params.toml``    — the resolved parameter set (``--params`` it to reproduce the run);
+* ``pressure_card.csv`` — with ``--pressure-card``: a copy of the card (``params.toml`` names it
+  with its SHA-256);
 * PNG figures.
 """
 
@@ -32,6 +34,7 @@ def build_parser():
                    help="dae: index-reduced CasADi/IDAS DAE with a Rayleigh-Ritz rod and guide "
                         "contact (default); quasi-static: the paper's model")
     common.add_parameter_options(p)
+    common.add_pressure_options(p)
     common.add_output_options(p)
     p.add_argument("--points-per-rev", type=int, default=3600, metavar="N",
                    help="output crank angles per revolution (default 3600, i.e. every 0.1 deg)")
@@ -64,7 +67,7 @@ def _run(args) -> int:
 
     if args.points_per_rev < 8:
         raise UsageError(f"--points-per-rev {args.points_per_rev} is too small", "use at least 8 (default 3600)")
-    params = common.resolve_parameters(args)
+    params = common.apply_pressure_card(args, common.resolve_parameters(args))
     qs = QuasiStaticModel(params)
     dyn = None
     if args.model == "dae":
@@ -112,6 +115,7 @@ def _run(args) -> int:
         "parameter_set": params.name,
         "parameters": params.to_dict(),
         "points_per_rev": args.points_per_rev,
+        "pressure_card": None if params.get("pressure_card") is None else params["pressure_card"].to_dict(),
         "wall_time_s": elapsed,
         "xh_dae_version": __version__,
         "versions": common.version_string(),
@@ -119,7 +123,10 @@ def _run(args) -> int:
         "output_dir": str(out),
     }
     write_csv(out / "timeseries.csv", df)
-    write_text(out / "params.toml", to_toml(params))
+    card_copy = common.copy_pressure_card(params, out)
+    if card_copy:
+        summary["pressure_card"]["copy"] = card_copy
+    write_text(out / "params.toml", to_toml(params, card_path=card_copy))
     if not args.no_plots:
         figs = _figures(args, params, df, summary, qs_summary)
         for name, fig in figs.items():
@@ -138,6 +145,8 @@ def _run(args) -> int:
         name = "quasi-static" if args.model == "quasi-static" else f"dae (bilateral, N = {args.rod_modes})"
         line = (f"{name}: {summary['jumps_per_revolution']} jumps per revolution at {angles} deg "
                 f"(d = {d_mm:g} mm); results in {out}")
+    if params.get("pressure_card") is not None:
+        line = line.replace("; results in", f"; gas force from {params['pressure_card']}; results in")
     log.info("wrote %s", out)
     common.emit(args, summary, line)
     return 0

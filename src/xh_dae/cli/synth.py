@@ -8,6 +8,10 @@ each channel's RMS (seeded by ``--seed``), optionally a phase offset and a senso
   channels (``a_y3 [m/s^2]``, ``a3 [m/s^2]``), readable by ``xh-fit`` as it is;
 * ``accel.truth.json`` beside it — the true values, noise levels, seed and settings.
 
+``--pressure-card FILE`` drives the model with a measured pressure card instead of the polytropic
+cycle (recorded in the truth); ``--write-pressure`` adds the model's cylinder pressures per sample,
+``p_head [Pa]`` and, double-acting, ``p_crank [Pa]`` (noise-free).
+
 See :mod:`xh_dae.estimation.synth` for the method.
 """
 
@@ -31,6 +35,10 @@ def build_parser():
         "plus its truth (JSON). Example:\n"
         "  xh-synth --set subsidence=2e-4 --noise 0.05 --seed 1 --rate 10000 --cycles 2 --out accel.csv")
     common.add_parameter_options(p)
+    common.add_pressure_options(p)
+    p.add_argument("--write-pressure", action="store_true",
+                   help="also write the model's cylinder pressures per sample: 'p_head [Pa]' and, "
+                        "double-acting, 'p_crank [Pa]' (noise-free)")
     p.add_argument("--out", required=True, metavar="FILE.csv", help="CSV file to write (truth: FILE.truth.json)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     p.add_argument("--noise", type=float, default=0.05, metavar="FRACTION",
@@ -98,14 +106,14 @@ def _run(args) -> int:
             raise UsageError(f"{path} already exists", "choose another --out or pass --force to replace it")
     if not 0 < args.rtol < 1e-2:
         raise UsageError(f"--rtol {args.rtol} is out of range", "use 1e-12 ... 1e-4 (default 1e-10)")
-    params = common.resolve_parameters(args)
+    params = common.apply_pressure_card(args, common.resolve_parameters(args))
     channels = [c.strip() for c in args.channels.split(",") if c.strip()]
     if not channels:
         raise UsageError("--channels names no channel", "e.g. --channels a_y3,a3")
     table, truth = synthesize(params, noise=args.noise, seed=args.seed, rate=args.rate, cycles=args.cycles,
                               phase=math.radians(args.phase), bias=_bias(args.bias), channels=channels,
                               rod_modes=args.rod_modes, rtol=args.rtol, warmup=args.warmup,
-                              crank_angle=not args.no_crank_angle)
+                              crank_angle=not args.no_crank_angle, write_pressure=args.write_pressure)
     truth.update({"csv": out.name, "xh_dae_version": __version__, "versions": common.version_string(),
                   "command": " ".join(["xh-synth", *(sys.argv[1:] if args.argv is None else args.argv)])})
     write_csv(out, table)

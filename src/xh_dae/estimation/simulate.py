@@ -66,12 +66,15 @@ class SimOutput:
         Label -> derivative with respect to the ``wrt`` parameters.
     stats : dict
         ``wall_s``, ``nsteps``.
+    outputs : dict of str to ndarray
+        Further model outputs asked for by name (e.g. ``"p_he"`` [Pa]).
     """
 
     channels: dict
     rates: dict | None = None
     sensitivities: dict | None = None
     stats: dict = field(default_factory=dict)
+    outputs: dict = field(default_factory=dict)
 
 
 def fold(theta: np.ndarray, omega: float, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
@@ -195,7 +198,7 @@ class Simulator:
         ini = quasi_static_start(pset, self.structure)
         return omega, period, grid, ini
 
-    def simulate(self, pset, times, channels, rates: bool = False) -> SimOutput:
+    def simulate(self, pset, times, channels, rates: bool = False, outputs=()) -> SimOutput:
         """Channels at ``times`` [s] counted from the start of the reported revolution.
 
         Parameters
@@ -209,6 +212,8 @@ class Simulator:
             Model column labels (``"a_y3 [m/s^2]"``, ``"a3 [m/s^2]"``).
         rates
             Also return the time derivatives (module doc).
+        outputs
+            Names of further model outputs to return at ``times`` (e.g. ``"p_he"``, ``"p_ce"``).
 
         Raises
         ------
@@ -233,7 +238,7 @@ class Simulator:
             rate = {ch: zd[self._coord[ch]].copy() for ch in channels}
         stats = {"wall_s": time.perf_counter() - wall, "nsteps": int(sol.stats.get("nsteps", 0)),
                  "compiled": bool(sol.stats.get("compiled"))}
-        return SimOutput(out, rate, None, stats)
+        return SimOutput(out, rate, None, stats, {k: np.asarray(sol[k]).copy() for k in outputs})
 
     def sensitivity_dae(self, wrt: tuple[str, ...]):
         """The :class:`~xh_dae.solvers.SensitivityDAE` for model parameters ``wrt`` (cached)."""

@@ -16,6 +16,10 @@ Noise: independent Gaussian white noise on each channel with standard deviation
 ``noise`` × RMS of the clean channel, from ``numpy.random.default_rng(seed)``; then a constant
 ``bias`` per channel. The crank-angle column (a key-phasor) is written unless
 ``crank_angle=False``.
+
+Pressure: a parameter set with a ``pressure_card`` drives the model with the card's pressures;
+``write_pressure=True`` adds the model's cylinder pressures at every sample (``p_head [Pa]`` and,
+double-acting, ``p_crank [Pa]``; the DAE's own outputs, noise-free).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ DEFAULT_CHANNELS = (C.A_Y3, C.A3)
 def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_000.0,
                cycles: float = 2, phase: float = 0.0, bias: Mapping | float | None = None,
                channels: Sequence[str] = DEFAULT_CHANNELS, rod_modes: int = 4, rtol: float = 1e-10,
-               warmup: int = 3, crank_angle: bool = True, compiled="auto"
+               warmup: int = 3, crank_angle: bool = True, compiled="auto", write_pressure: bool = False
                ) -> tuple[pd.DataFrame, dict]:
     """Simulate, add noise, and return the CSV table and the truth (module doc).
 
@@ -64,6 +68,8 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         Model settings.
     crank_angle
         Write the ``crank angle [deg]`` column.
+    write_pressure
+        Write the model's cylinder pressures per sample (module doc).
 
     Returns
     -------
@@ -89,7 +95,10 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
     phase = float(phase)
     shift = np.mod(phase, 2 * math.pi) / omega
     sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, compiled=compiled)
-    clean = sim.simulate(params, t + shift, labels).channels
+    double = bool(params["double_acting"])
+    pressures = (("p_he", "p_ce") if double else ("p_he",)) if write_pressure else ()
+    res = sim.simulate(params, t + shift, labels, outputs=pressures)
+    clean = res.channels
     rng = np.random.default_rng(seed)
     if bias is None:
         biases = {lb: 0.0 for lb in labels}
@@ -105,6 +114,10 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         rms = float(np.sqrt(np.mean(clean[lb] ** 2)))
         sigma[lb] = noise * rms
         cols[lb] = clean[lb] + sigma[lb] * rng.standard_normal(n) + biases[lb]
+    if write_pressure:
+        cols[C.P_HEAD] = res.outputs["p_he"]
+        if double:
+            cols[C.P_CRANK] = res.outputs["p_ce"]
     table = pd.DataFrame(cols)
     values = {k: params[k] for k in ("subsidence", "reciprocating_mass", "crosshead_mass",
                                      "rod_youngs_modulus")}
@@ -120,6 +133,8 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         "cycles": cycles,
         "samples": n,
         "crank_angle_column": bool(crank_angle),
+        "pressure_columns": [c for c in (C.P_HEAD, C.P_CRANK) if c in cols],
+        "pressure_card": None if params.get("pressure_card") is None else params["pressure_card"].to_dict(),
         "model": sim.settings(),
         "parameter_set": params.to_dict(),
     }

@@ -61,8 +61,9 @@ log = logging.getLogger(__name__)
 
 GUIDES = ("contact", "bilateral")
 
-#: parameters that change the structure of the equations (not symbolic inputs)
-STRUCTURAL = tuple(k for k, s in SPECS.items() if s.kind != "float")
+#: parameters that change the structure of the equations (not symbolic inputs); a pressure card
+#: is structural too but kept in its own field of :class:`Structure`
+STRUCTURAL = tuple(k for k, s in SPECS.items() if s.kind not in ("float", "card"))
 
 
 @dataclass(frozen=True)
@@ -73,11 +74,13 @@ class Structure:
     rod_modes: int
     energy: bool
     switches: tuple  # (name, value) of the structural parameters
+    pressure_card: object = None  # its values are constants of the equations (one library per card)
 
     @property
     def name(self) -> str:
         sw = "-".join(f"{v}" for _, v in self.switches)
-        return f"compressor_{self.guide}_n{self.rod_modes}{'_e' if self.energy else ''}_{sw}"
+        card = f"_card{self.pressure_card.digest[:12]}" if self.pressure_card is not None else ""
+        return f"compressor_{self.guide}_n{self.rod_modes}{'_e' if self.energy else ''}_{sw}{card}"
 
 
 def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False) -> Structure:
@@ -89,7 +92,7 @@ def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: boo
         from ..errors import UsageError
         raise UsageError(f"--rod-modes {rod_modes} is out of range", "use 0 (static rod) to 12")
     return Structure(guide, int(rod_modes), bool(energy),
-                     tuple((k, params[k]) for k in STRUCTURAL))
+                     tuple((k, params[k]) for k in STRUCTURAL), params.get("pressure_card"))
 
 
 def _numeric_names() -> list[str]:
@@ -147,7 +150,8 @@ def build_mechanism(structure: Structure) -> Mechanism:
         p_rod_damp = 0.0
     mech.add_lagrangian(T, U)
 
-    # ---- gas
+    # ---- gas (a pressure card, if any, replaces the polytropic cycle inside cylinder_pressures)
+    p["pressure_card"] = structure.pressure_card
     p_he, p_ce = cylinder_pressures(th, x3, p, dc)
     f_h = gas_force(p_he, p_ce, p)
     mech.add_force(-f_h, "x3")

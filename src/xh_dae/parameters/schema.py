@@ -23,7 +23,8 @@ class ParameterSpec:
     description
         One line for ``--help``, the README and reports.
     kind
-        ``"float"``, ``"bool"`` or ``"choice"``.
+        ``"float"``, ``"bool"``, ``"choice"`` or ``"card"`` (a
+        :class:`~xh_dae.physics.pressure_card.PressureCard`).
     positive
         Value must be > 0 (floats).
     nonnegative
@@ -73,6 +74,9 @@ SPECS: dict[str, ParameterSpec] = {s.name: s for s in [
     _P("crank_end_clearance_length", "m",
        "crank-end clearance length (crank-end clearance volume / annulus area); used if double_acting",
        positive=True, optional=True),
+    _P("pressure_card", "",
+       "measured cylinder pressure over one revolution (xh-sim --pressure-card); replaces the polytropic "
+       "cycle", kind="card", optional=True),
     # --- piston rod ----------------------------------------------------------------------
     _P("rod_youngs_modulus", "Pa", "Young's modulus E of the piston rod", positive=True),
     _P("rod_diameter", "m", "piston-rod diameter (I = pi D^4 / 64)", positive=True),

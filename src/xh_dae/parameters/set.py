@@ -8,7 +8,11 @@ A parameter-set TOML file holds flat ``key = value`` lines with the keys of
 ``[meta]``
     ``name``, ``description``, ``sources`` (free text);
 ``[bounds]``
-    ``key = [lo, hi]`` bounds used by estimation.
+    ``key = [lo, hi]`` bounds used by estimation;
+``[pressure_card]``
+    a measured pressure card (:mod:`~xh_dae.physics.pressure_card`): ``path`` (relative to the
+    TOML file), optional ``units`` and ``sha256`` (of the file; a changed file is refused) — or
+    the values inline, ``crank_angle_deg``, ``p_head_Pa`` and optional ``p_crank_Pa`` arrays.
 """
 
 from __future__ import annotations
@@ -174,6 +178,7 @@ def load_parameter_set(source: str | Path = "default", overrides: Mapping | None
         path = data_dir() / "params" / f"{src}.toml"
     doc = _read_toml(path)
     base = doc.pop("base", None)
+    card_doc = doc.pop("pressure_card", None)
     meta = doc.pop("meta", {})
     bounds = doc.pop("bounds", {})
     values: dict = {}
@@ -196,6 +201,8 @@ def load_parameter_set(source: str | Path = "default", overrides: Mapping | None
                 e = err
             raise ParameterError(f"unknown parameter {k!r} in {path}", e.hint if e else None)
         values[k] = v
+    if card_doc is not None:
+        values["pressure_card"] = _card_from_toml(card_doc, path)
     if overrides:
         for k, v in overrides.items():
             spec(k)
@@ -204,6 +211,37 @@ def load_parameter_set(source: str | Path = "default", overrides: Mapping | None
         if not (isinstance(b, list) and len(b) == 2):
             raise ParameterError(f"bounds for {k!r} in {path} must be [lo, hi]", f"write {k} = [lo, hi]")
     return ParameterSet(values, name=meta.get("name", path.stem), meta=meta, bounds={**b_bounds, **bounds})
+
+
+def _card_from_toml(doc, toml_path: Path):
+    """The :class:`~xh_dae.physics.pressure_card.PressureCard` of a ``[pressure_card]`` table (module doc)."""
+    import hashlib
+
+    from ..errors import DataError
+    from ..physics.pressure_card import PressureCard
+
+    if isinstance(doc, str):
+        doc = {"path": doc}
+    if not isinstance(doc, dict):
+        raise ParameterError(f"pressure_card in {toml_path} must be a table",
+                             'write [pressure_card] with path = "card.csv"')
+    if "path" in doc:
+        card_path = Path(doc["path"])
+        if not card_path.is_absolute():
+            card_path = toml_path.parent / card_path
+        card = PressureCard.from_csv(card_path, doc.get("units"))
+        want = doc.get("sha256")
+        if want and want != card.file_sha256:
+            raise DataError(f"pressure card {card_path} has changed since {toml_path} was written "
+                            f"(sha256 {card.file_sha256[:12]}..., recorded {str(want)[:12]}...)",
+                            "restore the original card, or delete the sha256 line to accept the new one")
+        return card
+    if "crank_angle_deg" in doc and "p_head_Pa" in doc:
+        h = hashlib.sha256(repr((doc["crank_angle_deg"], doc["p_head_Pa"], doc.get("p_crank_Pa"))).encode())
+        return PressureCard.from_arrays(doc["crank_angle_deg"], doc["p_head_Pa"], doc.get("p_crank_Pa"), "Pa",
+                                        source=f"{toml_path} [pressure_card]", file_sha256=h.hexdigest())
+    raise ParameterError(f"[pressure_card] in {toml_path} needs path = \"FILE.csv\" or the arrays "
+                         "crank_angle_deg and p_head_Pa", 'write path = "card.csv" (relative to the TOML file)')
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
@@ -217,6 +255,8 @@ def parse_assignment(text: str) -> tuple[str, object]:
     k, _, raw = text.partition("=")
     k, raw = k.strip(), raw.strip()
     s = spec(k)
+    if s.kind == "card":
+        raise UsageError(f"--set {k}=... is not supported", "give the card with --pressure-card FILE.csv")
     if s.kind == "bool":
         low = raw.lower()
         if low in ("true", "1", "yes", "on"):
@@ -233,11 +273,13 @@ def parse_assignment(text: str) -> tuple[str, object]:
                              f"write a number in {s.unit}, e.g. --set {k}=1.5e-4") from None
 
 
-def to_toml(ps: ParameterSet) -> str:
+def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
     """The resolved values of ``ps`` as a TOML document that :func:`load_parameter_set` reads back.
 
     Written next to every result (``params.toml``) so that a run can be reproduced with
-    ``--params params.toml``.
+    ``--params params.toml``. A pressure card is written as a ``[pressure_card]`` table: its
+    file (``card_path`` if given, e.g. a copy next to the TOML file, else its source) with the
+    units and the file's SHA-256, or its values inline when it was not read from a file.
     """
     def fmt(v):
         if isinstance(v, bool):
@@ -248,12 +290,27 @@ def to_toml(ps: ParameterSet) -> str:
 
     lines = [f"# resolved parameter set {ps.name!r} written by xh-dae (SI units)"]
     for k, v in ps.items():
-        if v is None:
+        if v is None or SPECS[k].kind == "card":
             continue
         s = SPECS[k]
         lines.append(f"{k} = {fmt(v)}" + (f"  # [{s.unit}]" if s.unit else ""))
     if ps.bounds:
         lines += ["", "[bounds]"] + [f"{k} = [{fmt(lo)}, {fmt(hi)}]" for k, (lo, hi) in ps.bounds.items()]
+    card = ps.get("pressure_card")
+    if card is not None:
+        lines += ["", "[pressure_card]", f"# {card}, {'double' if card.double_acting else 'single'}-acting"]
+        if card_path is not None or (card.source and card.file_sha256 and Path(card.source).is_file()):
+            lines += [f"path = {fmt(str(card_path or Path(card.source).resolve()))}",
+                      f"units = {fmt(card.units)}", f"sha256 = {fmt(card.file_sha256)}"]
+            if card_path is not None and card.source:
+                lines.append(f"# copied from {card.source}")
+        else:
+            import numpy as np
+
+            arr = lambda a: "[" + ", ".join(repr(float(x)) for x in a) + "]"  # noqa: E731
+            lines += [f"crank_angle_deg = {arr(np.degrees(card.theta))}", f"p_head_Pa = {arr(card.p_head)}"]
+            if card.double_acting:
+                lines.append(f"p_crank_Pa = {arr(card.p_crank)}")
     meta = {k: v for k, v in ps.meta.items() if isinstance(v, str)}
     if meta:
         lines += ["", "[meta]"] + [f"{k} = {fmt(v)}" for k, v in meta.items()]

@@ -30,6 +30,13 @@ def check_types(values: dict) -> dict:
                 raise ParameterError(f"parameter {k!r} must be true or false, got {v!r}",
                                      f"write {k} = true or {k} = false")
             out[k] = v
+        elif s.kind == "card":
+            from ..physics.pressure_card import PressureCard
+
+            if not isinstance(v, PressureCard):
+                raise ParameterError(f"parameter {k!r} must be a pressure card, got {v!r}",
+                                     "give the card with --pressure-card FILE.csv or a [pressure_card] table")
+            out[k] = v
         elif s.kind == "choice":
             if v not in s.choices:
                 raise ParameterError(f"parameter {k!r} = {v!r} is not one of {', '.join(s.choices)}",
@@ -91,6 +98,13 @@ def check_consistency(p: dict) -> None:
     if p["rod_damping_ratio"] >= 1.0:
         raise ParameterError(f"rod_damping_ratio = {p['rod_damping_ratio']:g} must be < 1",
                              "typical values are 0.01-0.05")
+    card = p.get("pressure_card")
+    if card is not None and card.double_acting != bool(p["double_acting"]):
+        if p["double_acting"]:
+            raise ParameterError(f"the parameter set is double-acting but the {card} has no p_crank column",
+                                 "add the crank-end pressure as a 'p_crank [Pa]' column, or set double_acting = false")
+        raise ParameterError(f"the {card} has a p_crank column but the parameter set is single-acting",
+                             "set double_acting = true, or remove the p_crank column from the card")
     if p["rod_diameter"] >= p["bore"]:
         raise ParameterError(f"rod_diameter = {p['rod_diameter']:g} m must be smaller than bore = {p['bore']:g} m",
                              "check the units (metres) of rod_diameter and bore")

@@ -20,6 +20,12 @@ end compresses). The gas force on the piston-rod assembly, positive toward the c
     F_h = A (p_he − p_back) − (A − A_rod)(p_ce − p_back)
 
 which for a single-acting cylinder is the paper's ``F_h = A (p − p_back)``.
+
+Measured pressure: when the parameter set carries a ``pressure_card``
+(:class:`~xh_dae.physics.pressure_card.PressureCard`), :func:`cylinder_pressures` returns the
+card's pressures at θ instead of the polytropic cycle (the crank end's from its ``p_crank``
+column if double-acting), and everything downstream — gas force, rod load, jump angles, the
+DAE — uses them through this one function.
 """
 
 from __future__ import annotations
@@ -69,7 +75,14 @@ def cylinder_pressures(theta, x3, p, dc: DeadCentres | None = None):
     -------
     (p_he, p_ce)
         ``p_ce`` is the scalar ``back_pressure`` for a single-acting cylinder.
+
+    With a ``pressure_card`` in ``p`` the pressures are the card's at θ (module doc); ``x3`` is
+    then not used.
     """
+    card = p.get("pressure_card")
+    if card is not None:
+        p_he, p_ce = card.pressures(theta)
+        return p_he, (p_ce if p["double_acting"] else p["back_pressure"])
     dc = dead_centres(p) if dc is None else dc
     expanding = head_end_expanding(theta, p, dc)
     stroke = dc.stroke
