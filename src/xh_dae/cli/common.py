@@ -19,24 +19,12 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 
-from .. import __version__
+from .._version import version_string
 from ..errors import EXIT_CODES, EXIT_USAGE, XhError
 
 log = logging.getLogger("xh_dae")
 
 EXIT_CODE_EPILOG = "exit codes:\n" + "\n".join(f"  {k}  {v}" for k, v in EXIT_CODES.items())
-
-
-def version_string() -> str:
-    """Version of xh-dae and of the numerical libraries it relies on."""
-    import casadi
-    import numpy
-    import pandas
-    import scipy
-
-    return (f"xh-dae {__version__} (numpy {numpy.__version__}, scipy {scipy.__version__}, "
-            f"casadi {casadi.__version__}, pandas {pandas.__version__}, "
-            f"python {sys.version.split()[0]})")
 
 
 class _VersionAction(argparse.Action):

@@ -161,8 +161,7 @@ def _xh_log_level(level: int):
 def fit_summary(result, data, params, configuration: dict, data_file: str) -> dict:
     """What ``fit.json`` holds (single ``xh-fit`` runs and every file of a batch): the result,
     the exit code, the data file and its SHA-256, the resolved configuration and parameters."""
-    from .. import __version__
-    from ..cli.common import version_string
+    from .._version import __version__, version_string
     from ..errors import EXIT_NOT_CONVERGED, EXIT_OK
 
     summary = result.to_dict()
