@@ -7,7 +7,7 @@ Reference numbers (copied into xh_dae.validation.simeon):
   deTestSet ``cranksoln``, repo rforge/bvpsolve pkg/deTestSet/src/Ex_crank.f; the same init()
   in the C Radau5 and Python ports of crank.f).
 * ``INITIAL_CRANKI`` / ``REFERENCE_CRANKI``: INIT and SOLN of the MEBDFI driver cranki.f (2000;
-  repo fons/JavaOdeInt, the values of /work/shared/benchmarks/README.md).
+  repo fons/JavaOdeInt, the values of ../shared/benchmarks/README.md).
 
 Why the index-2 formulation: the 9-digit initial positions violate the position constraint by
 2.03e-10 m. The index-2 form imposes dg/dt = 0, so g keeps that value — and REFERENCE's

@@ -7,7 +7,7 @@ Sources
     ``crank.F,v 1.2 2006/10/02``: subroutine ``RESMBS`` (mass matrix, forces, constraints, FE
     matrices), ``INIT`` (consistent initial values) and ``SOLN`` (reference solution at
     t = 0.1 s). The numbers below are those of the Fortran source (see
-    ``/work/shared/benchmarks/README.md``; a widely copied port lists several initial values ten
+    ``../shared/benchmarks/README.md``; a widely copied port lists several initial values ten
     times too small).
 
 Model
@@ -117,7 +117,7 @@ REFERENCE = np.array([
 ])
 
 #: Older initial values, ``INIT`` of the MEBDFI driver ``cranki.f`` (J. Cash, 2000; those of
-#: /work/shared/benchmarks/README.md): the same positions, velocities given to 9 digits (they
+#: ../shared/benchmarks/README.md): the same positions, velocities given to 9 digits (they
 #: violate the velocity constraints by 1.2e-8).
 INITIAL_CRANKI = np.array([
     0.0, 0.0, 0.450016933, 0.0, 0.0, 0.103339863e-4, 0.169327969e-4,
