@@ -40,7 +40,8 @@ class XhError(Exception):
     message
         What went wrong, in words a user understands.
     hint
-        What to do about it (appended to the message as ``"; hint: ..."``).
+        What to do about it; ``str(error)`` is ``"message (hint: hint)"``, or the message alone
+        without a hint.
     """
 
     exit_code = EXIT_USAGE

@@ -734,7 +734,9 @@ def compute_sensitivity(params, param: str = "subsidence", values=None, *, model
     values
         Sweep values (sorted here; default :func:`default_range`).
     model
-        A key of :data:`POINT_MODELS` (``"dae"`` raises :class:`~xh_dae.errors.UsageError` for now).
+        A key of :data:`POINT_MODELS`: ``"quasi-static"`` (vectorised unless ``per_point``) or
+        ``"dae"`` (always point by point, with ``model_options``); any other name raises
+        :class:`~xh_dae.errors.UsageError`.
     per_point
         Run the quasi-static model point by point through the parallel runner (the DAE's path)
         instead of vectorised.

@@ -480,7 +480,9 @@ class MechanismDAE:
             Initial positions and velocities (guesses; projected, see
             :meth:`consistent_initial_values`).
         p
-            Parameter values by name (defaults fill in). A new ``p`` reuses the integrator.
+            Parameter values by name (defaults fill in). A new ``p`` reuses the compiled code,
+            not necessarily the integrator: the consistent initial derivative is an IDAS option
+            (``init_xdot``), so a ``p`` that changes it builds a new integrator (no compilation).
         t0
             Initial time; default ``grid[0]``.
         aux0
