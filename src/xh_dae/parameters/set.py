@@ -23,6 +23,8 @@ from collections.abc import Iterator, Mapping
 from importlib import resources
 from pathlib import Path
 
+import tomli_w
+
 from ..errors import ParameterError, UsageError
 from .schema import SPECS, spec
 from .validation import check_consistency, check_types
@@ -273,35 +275,48 @@ def parse_assignment(text: str) -> tuple[str, object]:
                              f"write a number in {s.unit}, e.g. --set {k}=1.5e-4") from None
 
 
+def _toml_key(key: str) -> str:
+    """``key`` as a TOML key: bare if it can be, else a quoted and escaped string."""
+    return tomli_w.dumps({key: True}).removesuffix(" = true\n")
+
+
+def _toml_value(value: bool | str | float) -> str:
+    """A scalar as a TOML literal; strings are escaped by tomli-w (quotes, backslashes,
+    newlines and other control characters), floats keep their ``repr`` digits."""
+    return tomli_w.dumps({"v": value}).removeprefix("v = ").removesuffix("\n")
+
+
 def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
     """The resolved values of ``ps`` as a TOML document that :func:`load_parameter_set` reads back.
 
     Written next to every result (``params.toml``) so that a run can be reproduced with
-    ``--params params.toml``. A pressure card is written as a ``[pressure_card]`` table: its
-    file (``card_path`` if given, e.g. a copy next to the TOML file, else its source) with the
-    units and the file's SHA-256, or its values inline when it was not read from a file.
+    ``--params params.toml``. One ``key = value`` line per given parameter with its unit as a
+    comment, then ``[bounds]`` as ``key = [lo, hi]``, the pressure card and the text fields of
+    ``[meta]``. A pressure card is written as a ``[pressure_card]`` table: its file
+    (``card_path`` if given, e.g. a copy next to the TOML file, else its source) with the units
+    and the file's SHA-256, or its values inline when it was not read from a file. Every key and
+    string is written by tomli-w, so any string (a multi-line description, quotes, non-ASCII)
+    reads back unchanged; the layout is written here because tomli-w has no comments and puts
+    each array element on its own line.
     """
-    def fmt(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        return repr(float(v))
+    def number_or_text(v):
+        return v if isinstance(v, bool | str) else float(v)
 
-    lines = [f"# resolved parameter set {ps.name!r} written by xh-dae (SI units)"]
+    lines = [f"# resolved parameter set {str(ps.name)!r} written by xh-dae (SI units)"]
     for k, v in ps.items():
         if v is None or SPECS[k].kind == "card":
             continue
-        s = SPECS[k]
-        lines.append(f"{k} = {fmt(v)}" + (f"  # [{s.unit}]" if s.unit else ""))
+        unit = SPECS[k].unit
+        lines.append(f"{_toml_key(k)} = {_toml_value(number_or_text(v))}" + (f"  # [{unit}]" if unit else ""))
     if ps.bounds:
-        lines += ["", "[bounds]"] + [f"{k} = [{fmt(lo)}, {fmt(hi)}]" for k, (lo, hi) in ps.bounds.items()]
+        lines += ["", "[bounds]"] + [f"{_toml_key(k)} = [{_toml_value(float(lo))}, {_toml_value(float(hi))}]"
+                                     for k, (lo, hi) in ps.bounds.items()]
     card = ps.get("pressure_card")
     if card is not None:
         lines += ["", "[pressure_card]", f"# {card}, {'double' if card.double_acting else 'single'}-acting"]
         if card_path is not None or (card.source and card.file_sha256 and Path(card.source).is_file()):
-            lines += [f"path = {fmt(str(card_path or Path(card.source).resolve()))}",
-                      f"units = {fmt(card.units)}", f"sha256 = {fmt(card.file_sha256)}"]
+            lines += [f"path = {_toml_value(str(card_path or Path(card.source).resolve()))}",
+                      f"units = {_toml_value(card.units)}", f"sha256 = {_toml_value(card.file_sha256)}"]
             if card_path is not None and card.source:
                 lines.append(f"# copied from {card.source}")
         else:
@@ -313,5 +328,5 @@ def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
                 lines.append(f"p_crank_Pa = {arr(card.p_crank)}")
     meta = {k: v for k, v in ps.meta.items() if isinstance(v, str)}
     if meta:
-        lines += ["", "[meta]"] + [f"{k} = {fmt(v)}" for k, v in meta.items()]
+        lines += ["", "[meta]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in meta.items()]
     return "\n".join(lines) + "\n"
