@@ -43,7 +43,7 @@ def _check_items(res):
     assert res[2].error == "ValueError: math domain error"
     assert res[3].error.startswith("TypeError:")
     assert all(r.error is None for r in res if r.ok)
-    assert all(r.seconds >= 0 for r in res)
+    assert all(math.isfinite(r.seconds) for r in res)  # failed points record their time too
 
 
 def test_serial_run_keeps_order_and_records_failures():
