@@ -1,10 +1,19 @@
-"""Shared fixtures: parameter sets and a temporary compile cache for hermetic tests."""
+"""Shared fixtures: parameter sets, a headless Matplotlib, and a compile cache for the session.
+
+Compiled model code goes to ``$XH_DAE_CACHE_DIR``: for the test session that is a fresh folder
+under pytest's temporary directory, so a run compiles and loads the same way on a fresh machine
+(CI) as on a developer's, whatever the machine's cache holds, and leaves that cache alone. Each
+model is compiled once per session. An ``XH_DAE_CACHE_DIR`` set by the user is kept, so
+``XH_DAE_CACHE_DIR=~/.cache/xh-dae pytest`` reuses the machine's cache on purpose. A module may
+still set the variable for its own tests (``test_mechanism.py`` and ``test_sensitivity_dae.py``
+check the files in their cache)."""
 
 import os
 
 import pytest
 
 from xh_dae.parameters import load_parameter_set
+from xh_dae.solvers.compile import CACHE_ENV
 
 
 @pytest.fixture(scope="session")
@@ -21,3 +30,14 @@ def hydrogen_params():
 def _headless_matplotlib():
     os.environ.setdefault("MPLBACKEND", "Agg")
     yield
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _session_compile_cache(tmp_path_factory):
+    """Point ``$XH_DAE_CACHE_DIR`` at a session folder unless the user set it (module doc)."""
+    if os.environ.get(CACHE_ENV):
+        yield
+        return
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(CACHE_ENV, str(tmp_path_factory.mktemp("xh-dae-cache")))
+        yield
