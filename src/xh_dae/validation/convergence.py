@@ -6,7 +6,8 @@
     the contact-mode DAE over one revolution (peak and RMS) against the N = 8 solution.
 ``tolerance_convergence``
     For rtol = 1e-6 … 1e-10: the contact-mode outputs (lift-off angles, peak and RMS vertical
-    acceleration, peak contact force) against a reference at a tighter tolerance.
+    acceleration, peak contact force refined between output points by :func:`refined_peak`)
+    against a reference at a tighter tolerance.
 
 Both return plain dicts (rows), printed as tables by ``xh-validate rod`` / ``xh-validate tolerance``.
 """
@@ -21,6 +22,23 @@ from ..models.dynamic import DynamicModel
 from ..physics.rod_modal import clamped_pinned_frequency, tip_held_frequencies
 
 
+def refined_peak(f) -> float:
+    """Largest value of ``f`` on a uniform grid, refined by the parabola through the grid maximum
+    and its two neighbours.
+
+    A peak read off the grid moves with the event times by |ḟ| Δt wherever the grid point next
+    to it sits on the flank, which is larger than the integration error of the peak itself and
+    changes erratically with the tolerance; the parabola's vertex removes that first-order term.
+    """
+    f = np.asarray(f, dtype=float)
+    k = int(np.argmax(f))
+    if k == 0 or k == f.size - 1:
+        return float(f[k])
+    a, b, c = f[k - 1], f[k], f[k + 1]
+    den = a - 2.0 * b + c
+    return float(b - 0.125 * (c - a) ** 2 / den) if den < 0 else float(b)
+
+
 def _contact_outputs(params, rod_modes: int, rtol: float, cycles: int, ppr: int) -> dict:
     res = DynamicModel(params, "contact", rod_modes, rtol=rtol).simulate(cycles, ppr)
     s, summ = res.solution, res.summary()
@@ -29,7 +47,7 @@ def _contact_outputs(params, rod_modes: int, rtol: float, cycles: int, ppr: int)
         "liftoff_deg": np.sort(np.array(summ["liftoff_angles_deg"])),
         "peak_a_y3": float(np.max(np.abs(s.acceleration("y3")))),
         "rms_a_y3": float(np.sqrt(np.mean(s.acceleration("y3") ** 2))),
-        "peak_contact_N": summ["peak_contact_force_N"],
+        "peak_contact_N": max(refined_peak(s["F_lower"]), refined_peak(s["F_upper"])),
         "peak_tip_N": float(np.max(np.abs(tip))),
         "rms_tip_N": float(np.sqrt(np.mean(tip ** 2))),
         "a_y3": s.acceleration("y3"),
