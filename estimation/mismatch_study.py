@@ -319,6 +319,9 @@ def run_case(item: dict) -> dict:
         row.update(status="synth error", error=f"{type(e).__name__}: {e}", synth_wall_s=time.perf_counter() - t0)
         return row
     row["EI_true [N m^2]"] = bending_stiffness(truth)
+    row.update({"contact_law": truth["contact_law"], "restitution": truth["restitution"],  # the truth's, perturbed or not
+                "contact_stiffness [N/m^1.5]": truth["contact_stiffness"], "guide_clearance [m]": truth["guide_clearance"],
+                "crosshead_mass [kg]": truth["crosshead_mass"]})
     row["synth_wall_s"] = time.perf_counter() - t0
     params = load_parameter_set(s["parameter_set"])
     t_fit = time.perf_counter()
