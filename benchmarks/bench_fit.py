@@ -20,12 +20,20 @@ Measured:
    differences (the iterations' Jacobian), the same on a 2-worker Dask cluster (and the
    cluster's start-up), and IDAS forward sensitivities (the covariance's), and their agreement.
 
-The last line printed is one JSON object (``median_fit_s`` and the rest). The machine is shared:
-the load average is printed with the results.
+5. **mismatch fits** (issue 9 §6) — records a user would have: 3 revolutions at 20 kHz, no
+   crank-angle column, 5 % noise, d = 0.3 mm, made by a model that is not the fit's
+   (:data:`MISMATCH`: restitution 0.7, guide clearance +20 %, crosshead mass 0.8 × m3), each
+   fitted once with the default options, one fit at a time: wall time, simulations, and the
+   cost in simulation-equivalents (wall time over one simulation of the same record, which
+   does not depend on the machine's speed).
+
+The last line printed is one JSON object (``median_fit_s``, ``median_fit_mismatch_s``,
+``max_fit_mismatch_s``, ``median_fit_mismatch_simulations`` and the rest). The machine is
+shared: the load average is printed with the results.
 
 Usage::
 
-    python benchmarks/bench_fit.py [--repeats 5] [--keep DIR]
+    python benchmarks/bench_fit.py [--repeats 5] [--keep DIR] [--no-mismatch]
 """
 
 from __future__ import annotations
@@ -45,6 +53,44 @@ from pathlib import Path
 import numpy as np
 
 TRUTH = {"subsidence": 2.0e-4, "reciprocating_mass": 70.0, "rod_youngs_modulus": 1.8e11}
+#: truth models of the mismatch fits: what differs from the fit's default model (d = 0.3 mm)
+MISMATCH = ({"restitution": 0.7}, {"guide_clearance": 2.4e-4}, {"crosshead_mass": 48.0})
+
+
+def mismatch_fits(work: Path, params) -> list[dict]:
+    """Fit each :data:`MISMATCH` record once (module doc, item 5)."""
+    from xh_dae.estimation import ParameterVector, Problem, Simulator, fit, load_dataset, synthesize
+    from xh_dae.io import write_csv
+
+    rows = []
+    for k, over in enumerate(MISMATCH):
+        truth = params.updated({"subsidence": 3.0e-4, **over})
+        table, _ = synthesize(truth, noise=0.05, seed=100 + k, rate=20_000.0, cycles=3,
+                              phase=math.radians(25.0 * k + 10.0), crank_angle=False)
+        path = work / f"mismatch{k}.csv"
+        write_csv(path, table)
+        data = load_dataset(path, period=60 / params["speed_rpm"])
+        pv = ParameterVector(params, ["subsidence"], phase=True)
+        one = Problem(data, pv, Simulator(params))
+        one.residual(pv.u0())  # load the code
+        t0 = time.perf_counter()
+        for _ in range(3):
+            one._cache.clear()
+            one.residual(pv.u0())
+        sim_s = (time.perf_counter() - t0) / 3
+        t0 = time.perf_counter()
+        r = fit(data, params)
+        wall = time.perf_counter() - t0
+        d = r.estimates["subsidence"]
+        rows.append({"truth": over, "wall_s": wall, "simulations": r.evaluations["simulations"],
+                     "simulation_s": sim_s, "in_simulations": wall / sim_s, "chi2": r.chi2_reduced,
+                     "ok": r.ok, "d_err_pct": 100 * (d.value / 3.0e-4 - 1),
+                     "d_covered": bool(d.ci95[0] <= 3.0e-4 <= d.ci95[1])})
+        print(f"mismatch fit {over}: {wall:.1f} s, {rows[-1]['simulations']} simulations "
+              f"(= {rows[-1]['in_simulations']:.0f} simulation-equivalents of {sim_s:.3f} s), chi2 {r.chi2_reduced:.3g}, "
+              f"exit {0 if r.ok else 1}, d error {rows[-1]['d_err_pct']:+.2f} %, interval covers: "
+              f"{rows[-1]['d_covered']}")
+    return rows
 
 
 def make_data(path: Path, seed: int) -> None:
@@ -121,6 +167,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--keep", default=None, help="keep the work files in this directory")
+    ap.add_argument("--no-mismatch", action="store_true", help="skip the mismatch fits (item 5)")
     args = ap.parse_args(argv)
     from xh_dae.estimation import fit, load_dataset
     from xh_dae.parameters import load_parameter_set
@@ -181,6 +228,7 @@ def main(argv=None) -> int:
           f"{jc['fd']['in_simulations']:.1f} simulations; IDAS sensitivities {jc['sensitivities']['jacobian_s']:.3f} s = "
           f"{jc['sensitivities']['in_simulations']:.1f} simulations (one simulation {jc['fd']['simulation_s']:.3f} s); "
           f"columns differ by {', '.join(f'{100 * x:.2g} %' for x in jc['fd_vs_sensitivities_rel_diff'])}")
+    mm = [] if args.no_mismatch else mismatch_fits(work, params)
     load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end (2 cores)")
     result = {
@@ -198,6 +246,15 @@ def main(argv=None) -> int:
         "simulation_s": jc["fd"]["simulation_s"], "all_converged": all(r["converged"] for r in rows),
         "load_average": [load0[0], load1[0]],
     }
+    if mm:
+        result.update({
+            "median_fit_mismatch_s": statistics.median(r["wall_s"] for r in mm),
+            "max_fit_mismatch_s": max(r["wall_s"] for r in mm),
+            "median_fit_mismatch_simulations": statistics.median(r["simulations"] for r in mm),
+            "median_fit_mismatch_in_simulations": statistics.median(r["in_simulations"] for r in mm),
+            "target_median_fit_mismatch_s": 30.0, "target_max_fit_mismatch_s": 120.0,
+            "fit_mismatch": mm,
+        })
     print(json.dumps(result))
     return 0
 

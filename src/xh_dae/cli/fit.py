@@ -8,14 +8,24 @@ fresh ``./xh_out/fit-<time>/`` by default):
 * ``fit.json`` — estimates with standard errors and 95 % intervals, correlations,
   identifiability diagnostics, residual RMS, evaluations, wall time, the resolved configuration
   and the data file's SHA-256;
-* ``fit.png`` — measured vs fitted over crank angle, residuals below.
+* ``fit.png`` — measured vs fitted over crank angle, residuals below;
+* ``residuals.png`` — the residual against crank angle with its RMS per 10° segment
+  (``model_adequacy`` in ``fit.json`` says where the misfit lies, by band and by segment).
 
-A summary table goes to stdout (``--json``: one JSON object). Exit codes: 0 converged and
-identifiable, 1 not converged (including a fit that does not explain the data: reduced χ²
-above ``--chi2-max``, default 1.10) or unidentifiable, 2 usage, 3 bad data, 4 solver failure.
+A summary table goes to stdout (``--json``: one JSON object). Exit codes: 0 the estimate can be
+trusted — converged, identifiable, and either explaining the data to the noise level or, with a
+model-adequacy warning on stderr and in ``fit.json`` (``model_adequacy``), confirmed by a second
+start; 1 not converged (including a fit above ``--chi2-max`` whose minimum no second start
+confirmed: a wrong basin is possible) or unidentifiable; 2 usage, 3 bad data, 4 solver failure.
 
-Intervals: ``--ci linear`` (default) gives the linearised 95 % intervals, ``--ci profile``
-profile-likelihood intervals of the physical parameters (:mod:`xh_dae.estimation.profile`).
+Nuisance parameters fitted by default beside d, m3 and E·I: the phase (without a crank-angle
+column), a bias and a gain per channel (``--no-bias``, ``--no-gain``), and the guide contact's
+restitution and clearance (``--contact fixed`` holds them).
+
+Intervals: ``--ci sandwich`` (default) gives 95 % intervals from the Newey–West covariance,
+which stays honest when the residual is correlated model error; ``--ci linear`` the linearised
+intervals for white noise, ``--ci profile`` profile-likelihood intervals of the target
+parameters (:mod:`xh_dae.estimation.profile`).
 
 Batch (a fleet): ``xh-fit --batch 'DIR/*.csv' --out OUT`` fits every matching file with the
 same options, one fit per Dask task (:mod:`xh_dae.estimation.batch`; ``--workers N`` worker
@@ -30,6 +40,7 @@ did not (not converged, unidentifiable, bad data, solver failure, failed task), 
 
 from __future__ import annotations
 
+import argparse
 import logging
 import math
 import sys
@@ -74,8 +85,16 @@ def build_parser():
                         "rod_bending_stiffness); any numeric model parameter")
     f.add_argument("--bounds", action="append", default=[], metavar="NAME=LO:HI",
                    help="search bounds (SI units); default: the parameter set's [bounds]; repeatable")
-    f.add_argument("--bias", action="store_true",
-                   help="also estimate a constant sensor bias per channel")
+    f.add_argument("--bias", action=argparse.BooleanOptionalAction, default=True,
+                   help="estimate a constant sensor bias per channel (default: yes; accelerometers carry an "
+                        "offset)")
+    f.add_argument("--gain", action=argparse.BooleanOptionalAction, default=True,
+                   help="estimate the sensor gain per channel (default: yes; a sensitivity is known to a few "
+                        "per cent)")
+    f.add_argument("--contact", choices=("fit", "fixed"), default="fit",
+                   help="fit: estimate the guide contact's restitution and clearance as nuisance parameters "
+                        "(default; they are never known for a real machine and bias the estimates when held "
+                        "wrong); fixed: hold them at the parameter set's values")
     f.add_argument("--loss", default="linear", choices=("linear", "soft_l1", "huber", "cauchy", "arctan"),
                    help="robust loss for outliers (default linear = least squares)")
     f.add_argument("--f-scale", type=float, default=3.0, metavar="K",
@@ -87,12 +106,14 @@ def build_parser():
                    help="single file: spread finite differences over N Dask worker processes (default: "
                         "in process); --batch: N worker processes, one fit each at a time (default: one "
                         "per CPU; 0 or 1: serially)")
-    f.add_argument("--ci", default="linear", choices=("linear", "profile"),
-                   help="95 %% intervals: linear (linearised covariance, default) or profile "
+    f.add_argument("--ci", default="sandwich", choices=("sandwich", "linear", "profile"),
+                   help="95 %% intervals: sandwich (covariance robust to model error and correlated "
+                        "residuals, default), linear (linearised covariance, white noise) or profile "
                         "(profile likelihood: re-fits along each parameter; see the docs)")
     f.add_argument("--chi2-max", type=float, default=1.10, metavar="X",
-                   help="a fit whose reduced chi^2 exceeds X does not explain the data and is reported "
-                        "as not converged (exit 1; default 1.10)")
+                   help="a fit whose reduced chi^2 exceeds X does not explain the data to the noise level: "
+                        "a model-adequacy warning (exit 0) when two starts confirm the minimum, else not "
+                        "converged (exit 1; default 1.10)")
     f.add_argument("--max-evaluations", type=int, default=60, metavar="N",
                    help="function evaluations of the final least-squares fit (default 60)")
     f.add_argument("--no-init", action="store_true",
@@ -121,6 +142,12 @@ def _scan(text: str) -> tuple[int, int]:
         return a, b
     except ValueError:
         raise UsageError(f"--scan {text!r} is not NLOADxNMASS", "for example --scan 7x4") from None
+
+
+def _contact(args) -> tuple:
+    from ..estimation.parameters import CONTACT_NUISANCE
+
+    return CONTACT_NUISANCE if args.contact == "fit" else ()
 
 
 def _options(args):
@@ -157,6 +184,7 @@ def _configuration(args, params, names, bounds) -> dict:
     return {
         "parameter_set": params.name, "params_option": args.params, "overrides": list(args.overrides),
         "fit": names, "bounds": {k: list(v) for k, v in bounds.items()}, "bias": args.bias,
+        "gain": args.gain, "contact": args.contact,
         "time_col": args.time_col, "channel_map": list(args.channel),
         "accel_units": args.accel_units, "loss": args.loss, "f_scale": args.f_scale,
         "jacobian": args.jacobian, "workers": args.workers, "max_evaluations": args.max_evaluations,
@@ -195,7 +223,8 @@ def _run_single(args) -> int:
     out = prepare_output_dir(args.out, prefix="fit", force=args.force)
     created_empty = not any(out.iterdir())
     try:
-        result = fit(data, params, names, bounds=bounds, bias=args.bias, rod_modes=args.rod_modes,
+        result = fit(data, params, names, bounds=bounds, bias=args.bias, gain=args.gain,
+                     contact=_contact(args), rod_modes=args.rod_modes,
                      rtol=args.rtol, warmup=args.warmup, compiled=False if args.interpreted else "auto",
                      options=opts)
         if not result.fitted:  # the simulation fails even at the best point found
@@ -212,11 +241,23 @@ def _run_single(args) -> int:
         "output_dir": str(out),
         "total_wall_time_s": time.perf_counter() - t_start,
     })
+    adequacy = result.model_adequacy or {}
+    if adequacy and not adequacy.get("adequate", True):
+        log.warning("model-adequacy warning: %s", adequacy.get("summary_line", ""))
+        for m in adequacy.get("messages", [])[1:]:
+            log.warning("  %s", m)
     if not args.no_plots:
         from ..plotting.fit import plot_fit
 
         save_figure(plot_fit(result), out / "fit.png")
         summary["figures"] = ["fit.png"]
+        if adequacy.get("channels"):
+            from ..plotting.adequacy import plot_residuals
+
+            save_figure(plot_residuals(result.angles_rad, result.measured, result.fitted,
+                                       result.settings["channel_sigma_prior_m_s2"], adequacy),
+                        out / "residuals.png")
+            summary["figures"].append("residuals.png")
     write_json(out / "fit.json", summary)
     _report(args, summary, str(result), out)
     return code
@@ -264,7 +305,8 @@ def _run_batch(args) -> int:
         prepare_output_dir(None, prefix="fleet")
     verbose = logging.getLogger("xh_dae").getEffectiveLevel() <= logging.DEBUG
     settings = BatchSettings(
-        params=params, names=names, bounds=bounds, bias=args.bias, rod_modes=args.rod_modes, rtol=args.rtol,
+        params=params, names=names, bounds=bounds, bias=args.bias, gain=args.gain, contact=_contact(args),
+        rod_modes=args.rod_modes, rtol=args.rtol,
         warmup=args.warmup, compiled=False if args.interpreted else "auto", options=opts,
         time_col=args.time_col, channel_map=parse_channel_map(args.channel), accel_units=args.accel_units,
         use=use, plots=not args.no_plots, log_level=logging.DEBUG if verbose else logging.WARNING,

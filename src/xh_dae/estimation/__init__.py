@@ -20,34 +20,45 @@ from __future__ import annotations
 from .dataset import Dataset, load_dataset
 from .initialise import Initialiser, InitOptions
 from .optimiser import Optimiser, OptimiserOptions
-from .parameters import DEFAULT_FIT, DERIVED, FitParameter, ParameterVector
+from .parameters import CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, FitParameter, ParameterVector
 from .problem import Problem, noise_level
 from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["DEFAULT_FIT", "DERIVED", "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 
 
-def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = False, rod_modes: int = 4,
-        rtol: float = 1e-8, warmup: int = 1, linear_solver: str | None = "qr", compiled="auto",
-        options: OptimiserOptions | None = None, progress=None) -> FitResult:
+def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
+        contact=CONTACT_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
+        linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
+        progress=None) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
-    A phase offset is estimated when ``data`` has no crank-angle column; a sensor bias per
-    channel with ``bias=True``. See :class:`~xh_dae.estimation.optimiser.Optimiser`.
+    Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle
+    column; a sensor bias (``bias``) and gain (``gain``) per channel — every accelerometer has
+    an offset and a sensitivity known to a few per cent; and the contact parameters ``contact``
+    (:data:`~xh_dae.estimation.parameters.CONTACT_NUISANCE`: restitution and guide clearance,
+    never known for a real machine; ``()`` holds them at the parameter set's values). See
+    :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
-    from .parameters import parse_fit_names
-
-    names = parse_fit_names(names)
-    phase = data.crank_angle is None
     import numpy as np
 
+    from .parameters import contact_bounds, parse_fit_names
+
+    names = parse_fit_names(names)
+    contact = [n for n in (contact or ()) if n not in names]
+    bounds = dict(bounds or {})
+    for n in contact:
+        if n not in bounds and n not in params.bounds:
+            bounds[n] = contact_bounds(n, params)
+    phase = data.crank_angle is None
     scales = {c: float(np.sqrt(np.mean(v ** 2))) for c, v in data.channels.items()}
-    pvec = ParameterVector(params, names, bounds=bounds, phase=phase,
-                           biases=list(data.channels) if bias else (), bias_scales=scales)
+    pvec = ParameterVector(params, names + contact, bounds=bounds, phase=phase,
+                           biases=list(data.channels) if bias else (), bias_scales=scales,
+                           gains=list(data.channels) if gain else (), contact=contact)
     opts = options or OptimiserOptions()
     sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, linear_solver=linear_solver,
                     compiled=compiled)

@@ -57,6 +57,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .parameters import CONTACT_NUISANCE
+
 log = logging.getLogger(__name__)
 
 STATUSES = ("ok", "not converged", "unidentifiable", "bad data", "solver failure", "error", "failed")
@@ -72,7 +74,7 @@ class BatchSettings:
     ----------
     params
         The :class:`~xh_dae.parameters.ParameterSet` (starting values, bounds).
-    names, bounds, bias, rod_modes, rtol, warmup, compiled
+    names, bounds, bias, gain, contact, rod_modes, rtol, warmup, compiled
         As :func:`xh_dae.estimation.fit`.
     options
         :class:`~xh_dae.estimation.OptimiserOptions` (its ``workers`` is ignored: each fit runs
@@ -90,7 +92,9 @@ class BatchSettings:
     params: object
     names: list
     bounds: dict = field(default_factory=dict)
-    bias: bool = False
+    bias: bool = True
+    gain: bool = True
+    contact: tuple = CONTACT_NUISANCE
     rod_modes: int = 4
     rtol: float = 1e-8
     warmup: int = 1
@@ -237,6 +241,7 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
                 opts = copy.copy(opts)
                 opts.workers = None
             result = fit(data, settings.params, settings.names, bounds=settings.bounds, bias=settings.bias,
+                         gain=settings.gain, contact=settings.contact,
                          rod_modes=settings.rod_modes, rtol=settings.rtol, warmup=settings.warmup,
                          compiled=settings.compiled, options=opts)
             if not result.fitted:

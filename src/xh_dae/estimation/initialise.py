@@ -85,6 +85,11 @@ class InitOptions:
         Smoothing widths of the continuation, widest first [deg].
     scan
         Grid points per timing parameter (subsidence, mass).
+    restitutions
+        Values of the restitution the scan also covers when it is fitted (a contact nuisance):
+        the number and spacing of the bounces after each impact shape the smoothed envelope
+        more than any other contact detail, so a scan at one wrong restitution picks a wrong
+        rod preload to make up for them.
     starts
         Scan candidates that start a continuation.
     rtol
@@ -103,6 +108,7 @@ class InitOptions:
     points: int = 720
     widths_deg: tuple = (9.0, 2.0)
     scan: tuple = (7, 4)
+    restitutions: tuple = (0.3, 0.5, 0.8)
     starts: int = 2
     rtol: float = 1e-6
     max_evaluations: int = 12
@@ -317,6 +323,7 @@ class Initialiser:
         self.i_ei = names.index("rod_bending_stiffness") if "rod_bending_stiffness" in names else (
             names.index("rod_youngs_modulus") if "rod_youngs_modulus" in names else None)
         self.i_m = next((names.index(n) for n in ("reciprocating_mass", "crosshead_mass") if n in names), None)
+        self.i_e = names.index("restitution") if "restitution" in names else None
         self.log: list[dict] = []
         self.refined: list[np.ndarray] = []
 
@@ -419,15 +426,22 @@ class Initialiser:
                 lo, hi = self.rod_load_range()
                 loads = list(lo + (hi - lo) * (np.arange(n_load) + 0.5) / n_load)
             masses = [None] if self.i_m is None else list((np.arange(n_mass) + 0.5) / n_mass)
-            shape = (len(loads), len(masses))
-            for load in loads:
-                for um in masses:
-                    u = base.copy()
-                    if um is not None:
-                        u[self.i_m] = um
-                    if load is not None:
-                        u = self.with_rod_load(u, load)
-                    pts.append(u)
+            rests = [None]
+            if self.i_e is not None:  # the bounce pattern changes the envelope most: scan it too
+                it = self.p.pvec.items[self.i_e]
+                rests = [it.to_u(float(np.clip(e, it.lower, it.upper))) for e in self.opt.restitutions]
+            shape = (len(rests), len(loads), len(masses))
+            for ue in rests:
+                for load in loads:
+                    for um in masses:
+                        u = base.copy()
+                        if ue is not None:
+                            u[self.i_e] = ue
+                        if um is not None:
+                            u[self.i_m] = um
+                        if load is not None:
+                            u = self.with_rod_load(u, load)
+                        pts.append(u)
         costs = np.array([self.feature_cost(u, w0) for u in pts])
         self._scan_points += len(pts)
         order = list(np.argsort(costs))

@@ -91,11 +91,13 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import ParameterError, SolverError, UsageError
+from .adequacy import model_adequacy
 from .initialise import Initialiser, InitOptions
 from .parameters import PHASE
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
-from .result import Estimate, FitResult, covariance, identifiability, t_quantile
+from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, WEAK_HALF_WIDTH, Estimate, FitResult, covariance,
+                     identifiability, sandwich_covariance, t_quantile)
 
 log = logging.getLogger(__name__)
 
@@ -108,9 +110,10 @@ _AT_BOUND = 1e-6
 class OptimiserOptions:
     """Settings of :class:`Optimiser` (module doc).
 
-    ``chi2_max`` is the largest reduced χ² of a converged fit; ``ci`` (``"linear"`` or
-    ``"profile"``) how the 95 % intervals are computed, ``profile`` the
-    :class:`~xh_dae.estimation.profile.ProfileOptions`.
+    ``chi2_max`` is the largest reduced χ² of a fit that explains the data; ``ci``
+    (``"sandwich"``, ``"linear"`` or ``"profile"``) how the 95 % intervals are computed
+    (:mod:`~xh_dae.estimation.result`), ``hac_lag_deg`` the sandwich's window in crank angle,
+    ``profile`` the :class:`~xh_dae.estimation.profile.ProfileOptions`.
     """
 
     jacobian: str = "fd"
@@ -132,7 +135,13 @@ class OptimiserOptions:
     polish_rounds: int = 2
     chi2_max: float = 1.10
     max_restarts: int = 2
-    ci: str = "linear"
+    continuation: tuple = (300.0,)
+    fit_band_hz: float | None = None
+    continuation_evaluations: int = 15
+    valley_points: int = 15
+    valley_starts: int = 2
+    ci: str = "sandwich"
+    hac_lag_deg: float = HAC_LAG_DEG
     profile: ProfileOptions = field(default_factory=ProfileOptions)
     init: InitOptions = field(default_factory=InitOptions)
     thorough: InitOptions | None = field(default_factory=InitOptions.thorough)
@@ -156,6 +165,8 @@ class OptimiserOptions:
             raise UsageError(f"unknown --ci {self.ci!r}", f"use one of {', '.join(CI_METHODS)}")
         if self.max_restarts < 0:
             raise UsageError(f"max_restarts {self.max_restarts} must be >= 0", "e.g. 2")
+        if not self.hac_lag_deg >= 0:
+            raise UsageError(f"hac_lag_deg {self.hac_lag_deg} must be >= 0", f"e.g. {HAC_LAG_DEG}")
         if not self.chi2_max > 0:
             raise UsageError(f"--chi2-max {self.chi2_max} must be > 0", "e.g. 1.1")
         self.profile.validate()
@@ -167,11 +178,58 @@ class OptimiserOptions:
         d = {k: getattr(self, k) for k in ("jacobian", "fd_step", "covariance_jacobian", "workers", "loss", "f_scale",
                                              "max_evaluations", "xtol", "ftol", "gtol", "accept_chi2",
                                              "max_starts", "max_starts_thorough", "periodic_tol",
-                                             "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci")}
+                                             "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci",
+                                             "valley_points", "valley_starts", "continuation", "fit_band_hz",
+                                             "continuation_evaluations",
+                                             "hac_lag_deg")}
         d["profile"] = dict(self.profile.__dict__)
         d["init"] = dict(self.init.__dict__)
         d["thorough"] = dict(self.thorough.__dict__) if self.thorough is not None else None
         return d
+
+
+#: two fits end in the same minimum when their reduced χ² agree to this fraction ...
+SAME_MINIMUM_CHI2 = 2e-3
+#: ... and every target parameter to this fraction of its value (or of its bounds' width near 0)
+SAME_MINIMUM_X = 0.01
+#: starts closer than this in every target's u did not test the minimum independently
+DISTINCT_START_U = 1e-3
+
+
+def _interval(it, u: float, half: float) -> tuple[float, float]:
+    """``u ± half`` in physical units (through the parameter's transformation)."""
+    if it.bounded:
+        a, b = it._T(it.lower), it._T(it.upper)
+        return float(it._Tinv(a + (u - half) * (b - a))), float(it._Tinv(a + (u + half) * (b - a)))
+    return it.from_u(u - half), it.from_u(u + half)
+
+
+def confirmations(pvec, fits) -> int:
+    """How many fits from distinct starts ended in the best fit's minimum (the best one included).
+
+    ``fits`` are ``(reduced χ², least-squares result, start u)``. Two starts that converge to the
+    same point although they started apart show that the optimum is the minimum of its
+    neighbourhood, not a local minimum one start happened to fall into: a misfit left there is
+    model error. Thresholds: :data:`SAME_MINIMUM_CHI2`, :data:`SAME_MINIMUM_X`,
+    :data:`DISTINCT_START_U`.
+    """
+    if not fits:
+        return 0
+    chi2_best, best, _ = min(fits, key=lambda f: f[0])
+    xb = pvec.values(best.x)
+    idx = [pvec.index(t.name) for t in pvec.targets]
+    starts = []
+    for chi2, res, u0 in fits:
+        if abs(chi2 - chi2_best) > SAME_MINIMUM_CHI2 * chi2_best:
+            continue
+        xv = pvec.values(res.x)
+        if not all(abs(xv[t.name] - xb[t.name]) <= SAME_MINIMUM_X * max(abs(xb[t.name]), 1e-3 * (t.upper - t.lower))
+                   for t in pvec.targets):
+            continue
+        u0 = np.asarray(u0, dtype=float)[idx]
+        if all(np.max(np.abs(u0 - s)) > DISTINCT_START_U for s in starts):
+            starts.append(u0)
+    return len(starts)
 
 
 class Optimiser:
@@ -181,9 +239,20 @@ class Optimiser:
         self.options = options or OptimiserOptions()
         self.options.validate()
 
-    def _local(self, problem: Problem, u0: np.ndarray):
+    def _local(self, problem: Problem, u0: np.ndarray, staged: bool = False):
+        """Least squares from ``u0``; ``staged``: first on the band-limited residual (``continuation``)."""
         o = self.options
-        return least_squares(problem.residual, u0, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
+        u = u0
+        if staged:
+            for fc in o.continuation:
+                problem.set_lowpass(fc)
+                try:
+                    u = least_squares(problem.residual, u, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
+                                      method="trf", x_scale="jac", loss=o.loss, f_scale=o.f_scale,
+                                      max_nfev=o.continuation_evaluations, xtol=1e-4, ftol=1e-4, gtol=o.gtol).x
+                finally:
+                    problem.set_lowpass(None)
+        return least_squares(problem.residual, u, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
                              method="trf", x_scale="jac", loss=o.loss, f_scale=o.f_scale,
                              max_nfev=o.max_evaluations, xtol=o.xtol, ftol=o.ftol, gtol=o.gtol)
 
@@ -192,7 +261,9 @@ class Optimiser:
         wall = time.perf_counter()
         pvec = problem.pvec
         u_init = pvec.u0()
-        initial_cost = problem.cost(u_init)
+        problem.fit_band_hz = self.options.fit_band_hz
+        problem.set_lowpass(None)
+        initial_cost = problem.full_cost(u_init)
         dof = max(problem.n_residuals - len(pvec), 1)
         init_report = None
         fits = []
@@ -202,50 +273,62 @@ class Optimiser:
                 passes = [("fast", self.options.init, self.options.max_starts)]
                 if self.options.thorough is not None:
                     passes.append(("thorough", self.options.thorough, self.options.max_starts_thorough))
-                reports, pass_reports, accepted, seeds = [], [], False, None
+                reports, pass_reports, accepted, confirmed, seeds = [], [], False, False, None
                 for label, iopts, max_starts in passes:
                     ini = Initialiser(problem, iopts)
                     for k, u_start in enumerate(ini.starts(seeds)):
                         sims_before = problem.counters.simulations
-                        res = self._local(problem, u_start)
-                        chi2 = 2 * problem.cost(res.x) / dof
+                        res = self._local(problem, u_start, staged=True)
+                        chi2 = 2 * problem.full_cost(res.x) / dof
                         log.info("%s start %d: fitted reduced chi^2 %.4g at %s", label, k + 1, chi2,
                                  ", ".join(f"{n} = {v:.6g}" for n, v in pvec.values(res.x).items()))
                         reports.append({"pass": label, "start": pvec.values(u_start), "fitted": pvec.values(res.x),
                                         "fitted_chi2_reduced": chi2, "status": int(res.status),
                                         "simulations": problem.counters.simulations - sims_before})
-                        fits.append((chi2, res))
+                        fits.append((chi2, res, u_start))
                         if progress is not None:
                             progress(len(reports), None)
                         if chi2 <= self.options.accept_chi2:
                             accepted = True
                             break
+                        if confirmations(problem.pvec, fits) >= 2:
+                            confirmed = True  # model error, not a wrong basin: more starts cannot help
+                            log.info("two starts ended in the same minimum (reduced chi^2 %.4g): the misfit is "
+                                     "model error, not a local minimum", min(f[0] for f in fits))
+                            break
                         if k + 1 >= max_starts:
                             break
                     pass_reports.append({"pass": label, **ini.report()})
-                    if accepted:
+                    if accepted or confirmed:
                         break
                     seeds = ini.refined  # the thorough pass starts from the fast pass's refinements
                     log.info("no start of the %s pass explained the data (reduced chi^2 > %g)", label,
                              self.options.accept_chi2)
                 init_report = {"passes": pass_reports, "wall_s": time.perf_counter() - t_ini,
-                               "accept_chi2": self.options.accept_chi2, "accepted": accepted, "fits": reports,
+                               "accept_chi2": self.options.accept_chi2, "accepted": accepted,
+                               "confirmations": confirmations(problem.pvec, fits), "fits": reports,
                                "simulations": sum(r["simulations"] for r in pass_reports),
                                "strategy": pass_reports[0]["strategy"]}
             else:
                 res = self._local(problem, u_init)
-                fits.append((2 * problem.cost(res.x) / dof, res))
-            chi2, res = min(fits, key=lambda f: f[0])
+                fits.append((2 * problem.full_cost(res.x) / dof, res, u_init))
+            chi2, res, _ = min(fits, key=lambda f: f[0])
+            confirmed = confirmations(problem.pvec, fits) >= 2
             res, periodic = self._periodic(problem, res)
             res, polish = self._polish(problem, res)
-            result = self._assemble(problem, res, initial_cost, init_report, wall)
+            valley = {"done": False}
+            if 2 * problem.full_cost(res.x) / dof > self.options.accept_chi2:
+                res, valley = self._valley(problem, res)
+                confirmed = confirmed and not valley.get("moved", False) or valley.get("moved_and_held", False)
+            result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)
+            result.settings["valley"] = valley
             restarts = []
             while True:  # the profile found a lower point: continue the fit from it (module doc)
                 new = self._restart(problem, res, result, restarts)
                 if new is None:
                     break
                 res, periodic, polish = new
-                result = self._assemble(problem, res, initial_cost, init_report, wall)
+                result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)
             result.settings["periodicity"] = periodic
             result.settings["polish"] = polish
             if restarts:
@@ -319,6 +402,84 @@ class Optimiser:
                  ", ".join(f"{n} = {v:.6g}" for n, v in rec["fitted"].items()))
         return new, periodic, polish
 
+    def _valley_points(self, problem: Problem, u: np.ndarray) -> list[np.ndarray]:
+        """Points along the rod-preload valley d·E·I = const through ``u`` (excluding ``u``'s neighbourhood)."""
+        pvec = problem.pvec
+        names = pvec.names
+        if "subsidence" not in names or "rod_bending_stiffness" not in names or self.options.valley_points < 2:
+            return []
+        i_d, i_e = names.index("subsidence"), names.index("rod_bending_stiffness")
+        dit, eit = pvec.items[i_d], pvec.items[i_e]
+        vals = pvec.values(u)
+        load = vals["subsidence"] * vals["rod_bending_stiffness"]
+        out = []
+        for ei in np.geomspace(eit.lower, eit.upper, self.options.valley_points):
+            d = load / ei
+            if not dit.lower < d <= dit.upper or abs(math.log(ei / vals["rod_bending_stiffness"])) < 0.03:
+                continue
+            v = u.copy()
+            v[i_d], v[i_e] = dit.to_u(float(d)), eit.to_u(float(ei))
+            out.append(v)
+        return out
+
+    def _nuisance_step(self, problem: Problem, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """One Gauss–Newton step in the nuisance parameters (phase, biases, gains) at ``v``; its cost."""
+        idx = [i for i, it in enumerate(problem.pvec.items) if it.kind == "nuisance"]
+        c0 = problem.cost(v)
+        if not idx or not np.isfinite(c0):
+            return v, c0
+        J = problem.jacobian(v, physical=False)[:, idx]
+        step = np.linalg.lstsq(J, -problem.residual(v), rcond=None)[0]
+        w = v.copy()
+        w[idx] += step
+        c1 = problem.cost(w)
+        return (w, c1) if c1 < c0 else (v, c0)
+
+    def _valley(self, problem: Problem, res):
+        r"""Look for a lower minimum along the rod-preload valley, and continue the fit from it.
+
+        The quasi-static physics sees only the rod preload :math:`F_v \propto d\,EI`; d and E·I
+        are told apart by the dynamics (the rod's ringing, the flight across the clearance), whose
+        oscillatory misfit leaves local minima along :math:`d\,EI = 	ext{const}` that several
+        starts can share. The raw cost is evaluated at ``valley_points`` values of E·I across its
+        bounds with d = preload / E·I (the nuisance parameters re-set by one Gauss–Newton step);
+        if one is lower than the fit's cost, the fit is continued from the lowest and kept if it
+        ends lower. A minimum no valley point undercuts is confirmed against this ambiguity.
+        """
+        pts = self._valley_points(problem, res.x)
+        if not pts:
+            return res, {"done": False, "reason": "subsidence and rod_bending_stiffness are not both fitted"}
+        sims0 = problem.counters.simulations
+        base = problem.cost(res.x)
+        scanned = []
+        for v in pts:
+            try:
+                w, c = self._nuisance_step(problem, v)
+            except (SolverError, ParameterError):
+                continue
+            scanned.append((c, w))
+        report = {"done": True, "points": len(pts), "cost": base,
+                  "costs": sorted(float(c) for c, _ in scanned)}
+        lower = [(c, w) for c, w in scanned if c < base]
+        moved = False
+        for c, w in sorted(lower, key=lambda t: t[0])[:self.options.valley_starts]:
+            log.info("the rod-preload valley holds a lower point (cost %.6g < %.6g at %s): continuing the fit "
+                     "from it", c, base, ", ".join(f"{n} = {x:.6g}" for n, x in problem.pvec.values(w).items()
+                                                    if n in ("subsidence", "rod_bending_stiffness")))
+            try:
+                new = self._local(problem, w)
+            except (SolverError, ParameterError):
+                continue
+            if problem.cost(new.x) < problem.cost(res.x):
+                res, moved = new, True
+        report.update(moved=moved, simulations=problem.counters.simulations - sims0,
+                      final_cost=float(problem.cost(res.x)))
+        if moved:  # the new minimum must itself hold against its valley
+            again = [self._nuisance_step(problem, v)[1] for v in self._valley_points(problem, res.x)]
+            report["moved_and_held"] = bool(all(c >= problem.cost(res.x) for c in again))
+            report["simulations"] = problem.counters.simulations - sims0
+        return res, report
+
     def _periodic(self, problem: Problem, res):
         r"""Check the warm-up is long enough at the optimum; if not, lengthen it and refit.
 
@@ -351,7 +512,8 @@ class Optimiser:
                      "checks": checks}
 
     # ------------------------------------------------------------------ result
-    def _assemble(self, problem: Problem, res, initial_cost: float, init_report, wall) -> FitResult:
+    def _assemble(self, problem: Problem, res, initial_cost: float, init_report, wall,
+                  confirmed: bool = False) -> FitResult:
         pvec = problem.pvec
         u = res.x
         ev = problem.evaluate(u)
@@ -359,6 +521,17 @@ class Optimiser:
         n, p = J.shape
         blocks = [slice(k * problem.data.n, (k + 1) * problem.data.n) for k in range(len(problem.channels))]
         cov_u, s2 = covariance(J, ev.r, blocks, self.options.loss, self.options.f_scale)
+        se_lin = np.sqrt(np.maximum(np.diag(cov_u), 0.0))
+        interval_method = "linear"
+        if self.options.ci == "sandwich" and self.options.loss == "linear":
+            lag = math.ceil(math.radians(self.options.hac_lag_deg) / (problem.omega * problem.data.dt))
+            cov_h = sandwich_covariance(J, ev.r, blocks, lag)
+            # the wider of the two per parameter: with white noise the linearised variance is exact
+            # and the sandwich only adds its sampling noise (±10-15 % at 10° windows)
+            se_h = np.sqrt(np.maximum(np.diag(cov_h), 0.0))
+            scale = np.where(se_h > 0, np.maximum(se_h, se_lin) / np.where(se_h > 0, se_h, 1.0), 1.0)
+            cov_u = cov_h * np.outer(scale, scale)
+            interval_method = "sandwich"
         se_u = np.sqrt(np.maximum(np.diag(cov_u), 0.0))
         d = np.sqrt(np.outer(np.diag(cov_u), np.diag(cov_u)))
         corr = np.where(d > 0, cov_u / np.where(d > 0, d, 1.0), 0.0)
@@ -366,37 +539,41 @@ class Optimiser:
         tq = t_quantile(n - p)
         dxdu = pvec.dx_du(u)
         values = pvec.values(u)
-        cost = problem.cost(u)
+        cost = problem.full_cost(u)
         chi2 = 2 * cost / max(n - p, 1)
         # does the fit explain the data? (the robust variance with a robust loss: outliers do not count)
         chi2_stat = chi2 if self.options.loss == "linear" else float(
             sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n)
         optimiser_converged = bool(res.status > 0) and ev.ok
         explains = bool(chi2_stat <= self.options.chi2_max)
-        converged = optimiser_converged and explains
+        converged = optimiser_converged and (explains or confirmed)
         message = str(res.message)
-        if optimiser_converged and not explains:
+        if optimiser_converged and not explains and confirmed:
+            message += (f"; model-adequacy warning: reduced chi^2 {chi2_stat:.3g} > {self.options.chi2_max:g}, "
+                        "the model does not explain the data to the noise level, but two starts ended in the "
+                        "same minimum: the estimate stands, its intervals include the model error")
+        elif optimiser_converged and not explains:
             message += (f"; but the model does not explain the data: reduced chi^2 {chi2_stat:.3g} > "
-                        f"{self.options.chi2_max:g} (a wrong basin, or a model error): NOT converged")
+                        f"{self.options.chi2_max:g} and no second start confirmed the minimum (a wrong "
+                        "basin, or a model error): NOT converged")
         profiles, profile_note, profile_info = self._profiles(problem, u, J, blocks, s2, converged)
-        estimates, at_bound, too_wide = {}, [], []
+        estimates, at_bound, too_wide, weak, weak_nuisance = {}, [], [], [], []
         for i, it in enumerate(pvec.items):
             x = values[it.name]
             lo_u, hi_u = u[i] - tq * se_u[i], u[i] + tq * se_u[i]
             open_ = (False, False)
+            ci, ci_lin = _interval(it, u[i], tq * se_u[i]), _interval(it, u[i], tq * se_lin[i])
             if it.bounded:
-                ci = (it._Tinv(it._T(it.lower) + lo_u * (it._T(it.upper) - it._T(it.lower))),
-                      it._Tinv(it._T(it.lower) + hi_u * (it._T(it.upper) - it._T(it.lower))))
-                ci = (float(ci[0]), float(ci[1]))
                 open_ = (bool(lo_u < 0.0), bool(hi_u > 1.0))
                 if u[i] <= _AT_BOUND or u[i] >= 1 - _AT_BOUND:
                     at_bound.append(it.name)
                 if 2 * tq * se_u[i] > 1.0 or not np.isfinite(se_u[i]):
-                    too_wide.append(it.name)
-            else:
-                ci = (it.from_u(lo_u), it.from_u(hi_u))
+                    (too_wide if it.role == "target" else weak_nuisance).append(it.name)
+                elif it.role == "target" and (ci[1] - ci[0]) > 2 * WEAK_HALF_WIDTH * abs(x):
+                    weak.append(it.name)
             est = Estimate(it.name, it.unit, float(x), float(abs(dxdu[i]) * se_u[i]), ci, it.initial,
-                           (it.lower, it.upper), it.kind, ci95_linear=ci, ci95_open=open_)
+                           (it.lower, it.upper), it.kind, ci95_method=interval_method, ci95_linear=ci_lin,
+                           ci95_open=open_)
             issues = profiles[i].issues(float(u[i]), self.options.profile.rebase_limit) if i in profiles else []
             if i in profiles and not issues:
                 pr = profiles[i]
@@ -412,11 +589,24 @@ class Optimiser:
             elif profile_note and it.kind != "nuisance":
                 est.ci95_note = profile_note
             estimates[it.name] = est
-        ident = identifiability(J, pvec.names, corr, at_bound, too_wide)
+        targets = {it.name for it in pvec.targets}
+        for i, j in zip(*np.nonzero(np.triu(np.abs(corr) > CORRELATION_LIMIT, 1))):
+            for k in (i, j):  # a target that trades off against another parameter
+                if pvec.items[k].name in targets and pvec.items[k].name not in weak + too_wide:
+                    weak.append(pvec.items[k].name)
+        ident = identifiability(J, pvec.names, corr, at_bound, too_wide, weak, weak_nuisance)
         derived = self._derived(pvec, values, estimates)
         model = ev.model or {}
         rms = {c: float(np.sqrt(np.mean((model[c] - problem.data.channels[c]) ** 2))) if model else float("nan")
                for c in problem.channels}
+        adequacy = None
+        if model:
+            try:
+                adequacy = model_adequacy(problem.data.time, problem.angles(values), problem.data.channels,
+                                          model, problem.sigma, chi2_stat, self.options.chi2_max)
+            except ValueError as e:  # e.g. a record too short for a spectrum: the fit stands
+                adequacy = {"error": str(e)}
+                log.warning("model adequacy not computed: %s", e)
         counters = problem.counters.to_dict()
         counters["jacobian_method"] = problem.jacobian_method
         counters["covariance_jacobian_method"] = cov_method
@@ -442,7 +632,7 @@ class Optimiser:
             dataset=problem.data.describe(), angles_rad=problem.angles(values),
             measured=dict(problem.data.channels), fitted=model, optimiser_converged=optimiser_converged,
             explains_data=explains, chi2_statistic=chi2_stat, chi2_max=self.options.chi2_max,
-            profile=profile_info)
+            profile=profile_info, minimum_confirmed=confirmed, model_adequacy=adequacy)
 
     def _profiles(self, problem: Problem, u, J, blocks, s2, converged: bool):
         """Profile-likelihood intervals of the physical parameters (``ci="profile"``).
@@ -461,7 +651,7 @@ class Optimiser:
         if note:
             return {}, note, {"done": False, "reason": note}
         pvec = problem.pvec
-        idx = [i for i, it in enumerate(pvec.items) if it.kind != "nuisance"]
+        idx = [pvec.index(it.name) for it in pvec.targets]
         lo, hi = pvec.u_bounds
         sims0, t0 = problem.counters.simulations, time.perf_counter()
 

@@ -28,7 +28,17 @@ Kinds
 ``nuisance``
     ``phase`` [rad]: crank angle at the first sample when the file has no crank-angle column,
     :math:`\theta_i = \omega (t_i - t_0) + \varphi`; ``bias:<channel>`` [m/s²]: a constant sensor
-    offset added to the model channel.
+    offset added to the model channel; ``gain:<channel>`` [-]: the sensor's gain, multiplying the
+    model channel (an accelerometer's sensitivity is known to a few per cent only).
+
+Roles
+-----
+A model parameter is a *target* (what the user asked for: d, m3, E·I by default) or a *contact*
+nuisance (:data:`CONTACT_NUISANCE`): the guide contact's restitution and clearance are never
+known for a real machine, and the fit's estimates of the targets are biased by 10–40 % when
+they are held at wrong values (issue 9), so they are fitted beside the targets. Their bounds
+come from the parameter set's [bounds] or, if absent, :func:`contact_bounds`. Contact nuisance
+parameters are reported but do not decide whether the fit is identifiable.
 """
 
 from __future__ import annotations
@@ -45,8 +55,30 @@ from ..physics.rod import second_moment
 
 #: the default parameters of ``xh-fit``
 DEFAULT_FIT = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
+#: model parameters fitted as nuisance by default (module doc, "Roles")
+CONTACT_NUISANCE = ("restitution", "guide_clearance")
 PHASE = "phase"
 BIAS_PREFIX = "bias:"
+GAIN_PREFIX = "gain:"
+
+
+def contact_bounds(name: str, params) -> tuple[float, float]:
+    """Default search bounds of a contact nuisance parameter without bounds in the parameter set.
+
+    Restitution: 0.1–0.99, the range of oil-lubricated to nearly elastic impacts; clearance: half
+    to twice the nominal value (wear opens a guide clearance, and a drawing's value is nominal);
+    contact stiffness: a tenth to ten times the nominal value (the shoe's lining, its oil film
+    and the guide's support are known to an order of magnitude at best).
+    """
+    if name == "restitution":
+        return 0.1, 0.99
+    if name == "contact_stiffness":
+        k = float(params["contact_stiffness"])
+        return 0.1 * k, 10.0 * k
+    if name == "guide_clearance":
+        c = float(params["guide_clearance"])
+        return 0.5 * c, 2.0 * c
+    raise KeyError(name)
 
 
 @dataclass(frozen=True)
@@ -96,6 +128,8 @@ class FitParameter:
         Bounds [SI] (``±inf`` for unbounded nuisance parameters).
     kind
         ``"model"``, ``"derived"`` or ``"nuisance"``.
+    role
+        ``"target"`` or ``"contact"`` (a model parameter fitted as nuisance, module doc).
     log
         Log transformation (bounded with ``lower > 0``).
     scale
@@ -108,6 +142,7 @@ class FitParameter:
     lower: float
     upper: float
     kind: str = "model"
+    role: str = "target"
     log: bool = False
     scale: float = 1.0
     description: str = ""
@@ -148,7 +183,7 @@ class FitParameter:
         return (0.0, 1.0) if self.bounded else (-np.inf, np.inf)
 
     def describe(self) -> dict:
-        return {"name": self.name, "unit": self.unit, "kind": self.kind, "initial": self.initial,
+        return {"role": self.role, "name": self.name, "unit": self.unit, "kind": self.kind, "initial": self.initial,
                 "bounds": [self.lower, self.upper], "transform": "log" if self.log else "linear"}
 
 
@@ -214,8 +249,11 @@ class ParameterVector:
         Overrides ``{name: (lo, hi)}`` (``--bounds``); others come from ``params.bounds``.
     initial
         Starting values ``{name: value}``; default: the parameter set's values.
-    phase, biases
-        Add the nuisance phase, and a bias for each channel in ``biases``.
+    phase, biases, gains
+        Add the nuisance phase, a bias for each channel in ``biases`` and a gain for each
+        channel in ``gains``.
+    contact
+        Model parameters among ``names`` fitted as contact nuisance (role ``"contact"``).
     phase_initial
         Starting phase [rad].
     bias_scales
@@ -225,7 +263,8 @@ class ParameterVector:
     def __init__(self, params, names: Sequence[str], bounds: Mapping | None = None,
                  initial: Mapping | None = None, phase: bool = False,
                  biases: Sequence[str] = (), phase_initial: float = 0.0,
-                 bias_scales: Mapping | None = None):
+                 bias_scales: Mapping | None = None, gains: Sequence[str] = (),
+                 contact: Sequence[str] = ()):
         self.params = params
         bounds = dict(bounds or {})
         initial = dict(initial or {})
@@ -235,7 +274,10 @@ class ParameterVector:
                              f"{', '.join(unknown)}", "add them to --fit or drop the option")
         self.items: list[FitParameter] = []
         for n in names:
-            self.items.append(self._make(n, bounds.get(n), initial.get(n)))
+            item = self._make(n, bounds.get(n), initial.get(n))
+            if n in contact:
+                item.role = "contact"
+            self.items.append(item)
         if phase:
             self.items.append(FitParameter(PHASE, "rad", float(phase_initial), -np.inf, np.inf,
                                            kind="nuisance", scale=0.1,
@@ -245,6 +287,10 @@ class ParameterVector:
             self.items.append(FitParameter(BIAS_PREFIX + ch, "m/s^2", 0.0, -np.inf, np.inf,
                                            kind="nuisance", scale=0.1 * s,
                                            description=f"sensor offset of {ch}"))
+        for ch in gains:
+            self.items.append(FitParameter(GAIN_PREFIX + ch, "1", 1.0, -np.inf, np.inf,
+                                           kind="nuisance", scale=0.1,
+                                           description=f"sensor gain of {ch}"))
         # crosshead_mass follows reciprocating_mass unless given or fitted itself
         given = params.given()
         self.tie_crosshead = ("reciprocating_mass" in names and "crosshead_mass" not in names
@@ -291,6 +337,11 @@ class ParameterVector:
     @property
     def names(self) -> list[str]:
         return [it.name for it in self.items]
+
+    @property
+    def targets(self) -> list[FitParameter]:
+        """The physical parameters the user asked for (not nuisance, not contact nuisance)."""
+        return [it for it in self.items if it.kind != "nuisance" and it.role == "target"]
 
     @property
     def physical(self) -> list[FitParameter]:

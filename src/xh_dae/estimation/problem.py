@@ -5,14 +5,22 @@ residual stacks, channel after channel,
 
 .. math::
 
-    r_{c,i}(u) = \frac{y^{model}_c(\theta_i; x(u)) + b_c - y_{c,i}}{\sigma_c},
+    r_{c,i}(u) = \frac{g_c\,y^{model}_c(\theta_i; x(u)) + b_c - y_{c,i}}{\sigma_c},
     \qquad \theta_i = \begin{cases} \theta^{key}_i & \text{crank-angle column} \\
                                     \omega (t_i - t_0) + \varphi & \text{otherwise} \end{cases}
 
-on the measured samples :math:`i`, with :math:`b_c` an optional sensor bias and
+on the measured samples :math:`i`, with :math:`b_c` an optional sensor bias, :math:`g_c` an
+optional sensor gain (1 when not fitted) and
 :math:`\sigma_c` the channel's noise level, estimated from the data before the fit by the
 second-difference estimator :func:`noise_level` (so channels of different size and noise get
 their statistical weight, and :math:`\sum r^2 \approx n` at the optimum).
+
+Band limit. :meth:`Problem.set_lowpass` passes the residual (and with it the Jacobian) of every
+channel through one zero-phase low-pass filter (Butterworth, order 4, forward and backward),
+:math:`r \to F r`. The optimiser uses it as a continuation: a fit of the band-limited residual
+sees the rigid-body motion and the timing of lift-offs and impacts, but not the bounce details
+that make the full residual's landscape rough in the contact parameters; the fit then continues
+on the full residual. Estimates, intervals and χ² are always those of the full residual.
 
 A failed simulation (IDAS failure, invalid parameter combination) at a trial point does not stop
 the fit: it is logged and gives the residual :data:`FAILED_RESIDUAL` in every entry (far larger
@@ -33,9 +41,11 @@ Jacobian :math:`\partial r/\partial u`:
     ones (``crosshead_mass`` tied to ``reciprocating_mass`` adds its column; E·I acts through
     ``rod_youngs_modulus``).
 
-The phase column is exact in both: :math:`\partial r/\partial\varphi = \dot y^{model}/(\omega\sigma)`
+The phase column is exact in both: :math:`\partial r/\partial\varphi = g_c \dot y^{model}/(\omega\sigma)`
 with the time derivative from the DAE's algebraic equations
-(:mod:`~xh_dae.estimation.simulate`); a bias column is :math:`1/\sigma_c`.
+(:mod:`~xh_dae.estimation.simulate`), computed only at the points where a Jacobian is taken
+(the rates cost as much as a third of a simulation, and residual evaluations do not need them);
+a bias column is :math:`1/\sigma_c`, a gain column :math:`y^{model}_c/\sigma_c`.
 """
 
 from __future__ import annotations
@@ -51,7 +61,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..physics.kinematics import crank_speed
 from .dataset import Dataset
-from .parameters import BIAS_PREFIX, DERIVED, PHASE, ParameterVector
+from .parameters import BIAS_PREFIX, DERIVED, GAIN_PREFIX, PHASE, ParameterVector
 from .simulate import Simulator, fold
 
 log = logging.getLogger(__name__)
@@ -158,8 +168,41 @@ class Problem:
                                                             self.omega * (dataset.time - dataset.time[0]),
                                                             self.omega)
         self._runner = None
+        self.lowpass_hz: float | None = None
+        self._sos = None
+        #: the band the estimates are fitted in (None: the full band); set_lowpass(None) returns to it
+        self.fit_band_hz: float | None = None
 
     # ------------------------------------------------------------------ basics
+    def set_lowpass(self, cutoff_hz: float | None) -> None:
+        """Band-limit the residual to ``cutoff_hz`` (None: the fit's band :attr:`fit_band_hz`; module doc).
+
+        Clears the cache.
+        """
+        from scipy.signal import butter
+
+        if cutoff_hz is None:
+            cutoff_hz = self.fit_band_hz
+        nyquist = 0.5 * self.data.sample_rate
+        if cutoff_hz is not None and not 0 < cutoff_hz:
+            raise ValueError(f"cutoff {cutoff_hz} Hz must be > 0")
+        use = cutoff_hz is not None and cutoff_hz < 0.9 * nyquist
+        self.lowpass_hz = float(cutoff_hz) if use else None
+        self._sos = butter(4, cutoff_hz / nyquist, output="sos") if use else None
+        self._cache.clear()
+
+    def band_limit(self, x: np.ndarray) -> np.ndarray:
+        """The residual-shaped ``x`` (a vector or columns) through the residual's filter."""
+        if self._sos is None:
+            return x
+        from scipy.signal import sosfiltfilt
+
+        n = self.data.n
+        out = np.empty_like(x)
+        for k in range(len(self.channels)):
+            out[k * n:(k + 1) * n] = sosfiltfilt(self._sos, x[k * n:(k + 1) * n], axis=0)
+        return out
+
     @property
     def n_residuals(self) -> int:
         return self.y.size
@@ -175,8 +218,14 @@ class Problem:
             return self._fixed_fold
         return fold(self.angles(values), self.omega)
 
+    @staticmethod
+    def observed(raw: dict, values: dict, inv: np.ndarray) -> dict:
+        """What the sensor reports of simulated channels ``raw`` (on the folded grid): gain and bias applied."""
+        return {c: values.get(GAIN_PREFIX + c, 1.0) * v[inv] + values.get(BIAS_PREFIX + c, 0.0)
+                for c, v in raw.items()}
+
     def model_channels(self, u, rates: bool = False) -> tuple[dict, dict | None]:
-        """Simulated channels (bias included) on the samples at ``u``; raises on failure."""
+        """Simulated channels (gain and bias included) on the samples at ``u``; raises on failure."""
         values = self.pvec.values(u)
         pset = self.pvec.parameter_set(values)
         grid, inv = self._fold(values)
@@ -186,8 +235,8 @@ class Problem:
         finally:
             self.counters.simulations += 1
             self.counters.simulation_s += time.perf_counter() - t0
-        model = {c: out.channels[c][inv] + values.get(BIAS_PREFIX + c, 0.0) for c in self.channels}
-        rate = {c: out.rates[c][inv] for c in self.channels} if rates else None
+        model = self.observed({c: out.channels[c] for c in self.channels}, values, inv)
+        rate = {c: values.get(GAIN_PREFIX + c, 1.0) * out.rates[c][inv] for c in self.channels} if rates else None
         return model, rate
 
     def _stack(self, model: dict) -> np.ndarray:
@@ -201,11 +250,11 @@ class Problem:
             self._cache.move_to_end(key)
             return self._cache[key]
         try:
-            model, rates = self.model_channels(u, rates=self.pvec.has_phase)
-            r = (self._stack(model) - self.y) * self.w
+            model, _ = self.model_channels(u)
+            r = self.band_limit((self._stack(model) - self.y) * self.w)
             if not np.all(np.isfinite(r)):
                 raise SolverError("the simulation returned NaN/Inf", "check the parameter values")
-            ev = Evaluation(u, r, True, model, rates)
+            ev = Evaluation(u, r, True, model)
         except (SolverError, ParameterError) as e:
             self.counters.failures += 1
             vals = self.pvec.values(u)
@@ -225,6 +274,16 @@ class Problem:
     def cost(self, u) -> float:
         """½ Σ r² at ``u``."""
         r = self.residual(u)
+        return 0.5 * float(r @ r)
+
+    def full_residual(self, u) -> np.ndarray:
+        """The weighted residual at ``u`` over the full band, whatever :meth:`set_lowpass` set (no new simulation)."""
+        ev = self.evaluate(u)
+        return (self._stack(ev.model) - self.y) * self.w if ev.ok else ev.r
+
+    def full_cost(self, u) -> float:
+        """½ Σ r² over the full band (χ² and model adequacy are judged on it)."""
+        r = self.full_residual(u)
         return 0.5 * float(r @ r)
 
     def set_warmup(self, revolutions: int) -> None:
@@ -252,8 +311,12 @@ class Problem:
         return {c: float(np.sqrt(np.mean((more[c] - base[c]) ** 2)) / self.sigma[c]) for c in self.channels}
 
     # ------------------------------------------------------------------ Jacobian
-    def jacobian(self, u) -> np.ndarray:
-        """∂r/∂u (n × p) by the configured method (module doc)."""
+    def jacobian(self, u, physical: bool = True) -> np.ndarray:
+        """∂r/∂u (n × p) by the configured method (module doc).
+
+        ``physical=False`` leaves the columns of the model and derived parameters zero: the
+        nuisance columns alone cost no simulation beyond the rates (a phase) at ``u``.
+        """
         u = np.asarray(u, dtype=float)
         t0 = time.perf_counter()
         base = self.evaluate(u)
@@ -263,12 +326,18 @@ class Problem:
             return J
         values = self.pvec.values(u)
         dxdu = self.pvec.dx_du(u)
-        phys = [i for i, it in enumerate(self.pvec.items) if it.kind != "nuisance"]
+        if self.pvec.has_phase and base.rates is None:
+            try:
+                _, base.rates = self.model_channels(u, rates=True)
+            except (SolverError, ParameterError) as e:  # simulated a moment ago: should not happen
+                log.warning("rates at the Jacobian's point failed (%s); phase column set to zero", e)
+                base.rates = {c: np.zeros(self.data.n) for c in self.channels}
+        phys = [i for i, it in enumerate(self.pvec.items) if it.kind != "nuisance"] if physical else []
         if phys:
             if self.jacobian_method == "sensitivities":
-                J[:, phys] = self._sensitivity_columns(u, values, phys, dxdu)
+                J[:, phys] = self.band_limit(self._sensitivity_columns(u, values, phys, dxdu))
             else:
-                J[:, phys] = self._fd_columns(u, base, phys)
+                J[:, phys] = self._fd_columns(u, base, phys)  # differences of band-limited residuals
         n = self.data.n
         for i, it in enumerate(self.pvec.items):
             if it.name == PHASE:
@@ -276,6 +345,14 @@ class Problem:
             elif it.name.startswith(BIAS_PREFIX):
                 c = self.channels.index(it.name[len(BIAS_PREFIX):])
                 J[c * n:(c + 1) * n, i] = self.w[c * n:(c + 1) * n] * dxdu[i]
+            elif it.name.startswith(GAIN_PREFIX):
+                name = it.name[len(GAIN_PREFIX):]
+                c = self.channels.index(name)
+                raw = (base.model[name] - values.get(BIAS_PREFIX + name, 0.0)) / values[it.name]
+                J[c * n:(c + 1) * n, i] = raw * self.w[c * n:(c + 1) * n] * dxdu[i]
+        nuisance = [i for i, it in enumerate(self.pvec.items) if it.kind == "nuisance"]
+        if nuisance:
+            J[:, nuisance] = self.band_limit(J[:, nuisance])
         self.counters.jacobians += 1
         self.counters.jacobian_s += time.perf_counter() - t0
         return J
@@ -334,8 +411,8 @@ class Problem:
             values = self.pvec.values(v)
             _, inv = self._fold(values)
             if pr.ok:
-                model = {c: pr.value[c][inv] + values.get(BIAS_PREFIX + c, 0.0) for c in self.channels}
-                out.append(Evaluation(v, (self._stack(model) - self.y) * self.w, True, model))
+                model = self.observed({c: pr.value[c] for c in self.channels}, values, inv)
+                out.append(Evaluation(v, self.band_limit((self._stack(model) - self.y) * self.w), True, model))
             else:
                 self.counters.failures += 1
                 log.warning("simulation failed on a worker: %s", pr.error)
@@ -375,7 +452,8 @@ class Problem:
             self.counters.simulation_s += time.perf_counter() - t0
         cols = np.zeros((self.n_residuals, len(phys)))
         for k, (i, links) in enumerate(zip(phys, chain)):
-            col = np.concatenate([sum(out.sensitivities[c][:, j] * f for j, f in links)[inv]
+            col = np.concatenate([values.get(GAIN_PREFIX + c, 1.0) * sum(out.sensitivities[c][:, j] * f
+                                                                         for j, f in links)[inv]
                                   for c in self.channels])
             cols[:, k] = col * self.w * dxdu[i]
         return cols

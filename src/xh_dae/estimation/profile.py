@@ -112,7 +112,7 @@ from scipy import stats
 
 log = logging.getLogger(__name__)
 
-CI_METHODS = ("linear", "profile")
+CI_METHODS = ("sandwich", "linear", "profile")
 
 
 @dataclass

@@ -18,6 +18,22 @@ with :math:`D = \operatorname{diag}(\partial x/\partial u)`. Standard errors are
 \mathrm{se}(u)` mapped back through the transformation (for log-scaled parameters this is
 :math:`\hat x \exp(\pm t\,\mathrm{se}_{\log x})`, asymmetric and positive).
 
+Under model error (``ci="sandwich"``, the default of ``xh-fit``) the residual is not white
+noise: it holds the misfit of every event the model gets slightly wrong (an impact's bounce
+sequence, a lift-off a fraction of a degree early), correlated over a few degrees of crank
+angle. The sandwich (heteroscedasticity- and autocorrelation-consistent, Newey–West) covariance
+
+.. math::
+
+    \operatorname{Cov}(u) = B^{-1} M B^{-1}\,\frac{n}{n-p}, \qquad B = J^\mathsf{T} J, \qquad
+    M = \sum_{|l| \le L} \Bigl(1 - \frac{|l|}{L+1}\Bigr) \sum_t s_t\, s_{t+l}^\mathsf{T},
+    \qquad s_t = \sum_c J_{c,t}^\mathsf{T} r_{c,t},
+
+treats the misfit of each stretch of ``L`` samples (:data:`HAC_LAG_DEG` of crank angle) as one
+random contribution to the estimate, instead of as ``L`` independent noise samples. With white
+noise it reduces to the linearised covariance (up to its own sampling noise); with model error
+it widens the intervals by how strongly the residual is correlated where the parameters act.
+
 Profile-likelihood intervals (``ci="profile"``, ``xh-fit --ci profile``) replace the 95 %
 intervals of the physical parameters by the values where the re-fitted cost rises by the
 threshold (:mod:`~xh_dae.estimation.profile`); each estimate says which method gave its interval
@@ -43,6 +59,11 @@ from scipy import stats
 
 CORRELATION_LIMIT = 0.95
 RANK_TOL = 1e-8
+#: Bartlett window of the sandwich covariance [deg of crank angle]: the length of an impact's
+#: bounce sequence on the default machine (3–10°), so that one event's misfit counts once
+HAC_LAG_DEG = 10.0
+#: relative 95 % half-width above which a target parameter is reported as weakly identified
+WEAK_HALF_WIDTH = 0.10
 _BOUND_TOL = 1e-6
 
 
@@ -88,9 +109,37 @@ def covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], loss: str = "l
     return cov, s2
 
 
+def sandwich_covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], lag: int) -> np.ndarray:
+    """Newey–West ``Cov(u)`` (module doc) with a Bartlett window of ``lag`` samples.
+
+    ``blocks`` are the channels' rows, each the same samples in time order.
+    """
+    n, p = J.shape
+    scores = sum(J[b] * r[b][:, None] for b in blocks)
+    M = scores.T @ scores
+    for lg in range(1, min(int(lag), scores.shape[0] - 1) + 1):
+        g = scores[lg:].T @ scores[:-lg]
+        M += (1.0 - lg / (lag + 1.0)) * (g + g.T)
+    B = J.T @ J
+    try:
+        Binv = np.linalg.inv(B)
+        if not np.all(np.isfinite(Binv)):
+            raise np.linalg.LinAlgError
+    except np.linalg.LinAlgError:
+        Binv = np.linalg.pinv(B)
+    return Binv @ M @ Binv * (n / max(n - p, 1))
+
+
 def identifiability(J: np.ndarray, names: list[str], corr: np.ndarray, at_bound: list[str],
-                    too_wide: list[str]) -> dict:
-    """Singular values, weakest combination, correlated pairs and the verdict, in words."""
+                    too_wide: list[str], weak: list[str] | None = None,
+                    weak_nuisance: list[str] | None = None) -> dict:
+    """Singular values, weakest combination, correlated pairs and the verdict, in words.
+
+    ``weak`` are target parameters that are weakly identified (a 95 % half-width above
+    :data:`WEAK_HALF_WIDTH` of the value, or a strongly correlated partner): reported, not a
+    failure. ``weak_nuisance`` are contact nuisance parameters the data hardly constrain.
+    """
+    weak, weak_nuisance = list(weak or []), list(weak_nuisance or [])
     norms = np.linalg.norm(J, axis=0)
     zero = [names[i] for i in range(len(names)) if norms[i] == 0]
     Js = J / np.where(norms > 0, norms, 1.0)
@@ -120,6 +169,12 @@ def identifiability(J: np.ndarray, names: list[str], corr: np.ndarray, at_bound:
     for n in too_wide:
         messages.append(f"{n} is not identifiable from these data: its 95 % interval is wider than its "
                         "bounds")
+    for n in weak:
+        messages.append(f"{n} is weakly identified: its 95 % interval is wide or it trades off against "
+                        "another parameter; treat its estimate with care")
+    for n in weak_nuisance:
+        messages.append(f"{n} (contact nuisance) is hardly constrained by these data; the targets' "
+                        "intervals include its uncertainty")
     for n in zero:
         messages.append(f"{n} has no effect on the residual at the optimum")
     rank_deficient = ratio < RANK_TOL or bool(zero)
@@ -132,6 +187,7 @@ def identifiability(J: np.ndarray, names: list[str], corr: np.ndarray, at_bound:
     return {"identifiable": ok, "singular_values": [float(s) for s in sv], "singular_ratio": ratio,
             "weakest_combination": {names[i]: float(v[i]) for i in range(len(names))},
             "correlated_pairs": pairs, "at_bound": list(at_bound), "ci_wider_than_bounds": list(too_wide),
+            "weakly_identified": weak, "weak_nuisance": weak_nuisance,
             "no_effect": zero, "messages": messages}
 
 
@@ -181,8 +237,16 @@ class FitResult:
     identifiability
         Output of :func:`identifiability`.
     converged
-        The optimiser met a convergence criterion **and** the fit explains the data (reduced
-        χ² at most ``chi2_max``, see :attr:`explains_data`).
+        The optimiser met a convergence criterion **and** the estimate can be trusted: the fit
+        explains the data (reduced χ² at most ``chi2_max``, see :attr:`explains_data`), or the
+        same minimum was reached from two different starts (:attr:`minimum_confirmed`), so
+        that the misfit is model error, not a wrong basin.
+    minimum_confirmed
+        At least two starts of the initialisation ended in the same minimum.
+    model_adequacy
+        :func:`~xh_dae.estimation.adequacy.model_adequacy`: reduced χ², residual power by
+        frequency band and by crank-angle segment, and a warning when the model does not
+        explain the data to the noise level (the fit may still be trusted).
     optimiser_converged
         The optimiser met a convergence criterion (scipy ``status > 0``), whatever the χ².
     explains_data
@@ -227,6 +291,8 @@ class FitResult:
     chi2_statistic: float = float("nan")
     chi2_max: float = float("inf")
     profile: dict | None = None
+    minimum_confirmed: bool = False
+    model_adequacy: dict | None = None
     # arrays for plots (not in to_dict)
     angles_rad: np.ndarray | None = None
     measured: dict | None = None
@@ -246,8 +312,9 @@ class FitResult:
 
     @property
     def ci_method(self) -> str:
-        """``"profile"`` if any interval is a profile interval, else ``"linear"``."""
-        return "profile" if any(e.ci95_method == "profile" for e in self.estimates.values()) else "linear"
+        """``"profile"`` if any interval is a profile interval, else the method of the intervals."""
+        methods = {e.ci95_method for e in self.estimates.values()}
+        return "profile" if "profile" in methods else ("sandwich" if "sandwich" in methods else "linear")
 
     def to_dict(self) -> dict:
         names = self.names
@@ -257,6 +324,8 @@ class FitResult:
             "message": self.message,
             "optimiser_converged": self.optimiser_converged,
             "explains_data": self.explains_data,
+            "minimum_confirmed": self.minimum_confirmed,
+            "model_adequacy": self.model_adequacy,
             "chi2_statistic": self.chi2_statistic,
             "chi2_max": self.chi2_max,
             "ci_method": self.ci_method,
