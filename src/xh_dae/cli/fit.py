@@ -10,6 +10,12 @@ fresh ``./xh_out/fit-<time>/`` by default):
   and the data file's SHA-256;
 * ``fit.png`` — measured vs fitted over crank angle, residuals below.
 
+Long records: only a window is fitted, ``--revolutions N|all`` revolutions (default 2; a shorter
+record whole) from ``--start-revolution K`` (counted from 0), so memory and time do not grow with
+the record; a record longer than the window also gets the revolution-to-revolution spread of the
+estimates (``--spread BLOCKS``, default 8 blocks of ``--block-revolutions`` 1), in
+``fit.json["d_spread"]`` and a panel of ``fit.png`` (:mod:`xh_dae.estimation.spread`).
+
 A summary table goes to stdout (``--json``: one JSON object). Exit codes: 0 converged and
 identifiable, 1 not converged (including a fit that does not explain the data: reduced χ²
 above ``--chi2-max``, default 1.10) or unidentifiable, 2 usage, 3 bad data, 4 solver failure.
@@ -66,8 +72,25 @@ def build_parser():
                         "'crank angle [deg]=keyphasor'); repeatable")
     g.add_argument("--channels", default=None, metavar="NAME,NAME",
                    help="fit only these model channels (e.g. a_y3); default: every channel found")
-    g.add_argument("--accel-units", choices=("m/s^2", "g"), default="m/s^2",
-                   help="units of the acceleration columns (default m/s^2)")
+    g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
+                   help="units of every acceleration column (1 g = 9.80665 m/s^2); default: the unit "
+                        "in the column's name ('a_y3 [g]', 'a_y3 [m/s^2]'), m/s^2 if it has none")
+    w = p.add_argument_group("window and spread (long records)")
+    w.add_argument("--revolutions", default=None, metavar="N|all",
+                   help="revolutions of the record fitted (crank period from the parameter set's speed; "
+                        "default 2, a shorter record whole; 'all': the whole record, memory and time grow "
+                        "with it)")
+    w.add_argument("--start-revolution", type=int, default=0, metavar="K",
+                   help="revolutions skipped before the fitted window, counted from 0 (default 0: the "
+                        "window starts at the first sample)")
+    w.add_argument("--spread", type=int, default=None, metavar="BLOCKS",
+                   help="re-fit up to BLOCKS blocks of revolutions spread over the record, warm-started at "
+                        "the estimate, and report the revolution-to-revolution spread of d in fit.json "
+                        "(d_spread) and fit.png; default 8 when the record is longer than the window, "
+                        "0 (off) when the window is the whole record; costs about 4 simulations of all "
+                        "blocks together (a Gauss-Newton step per block), about a quarter of the fit")
+    w.add_argument("--block-revolutions", type=int, default=1, metavar="B",
+                   help="revolutions per block of --spread (default 1)")
     f = p.add_argument_group("fit")
     f.add_argument("--fit", dest="fit_names", default=None, metavar="NAME,NAME",
                    help="parameters to estimate (default subsidence,reciprocating_mass,"
@@ -163,6 +186,8 @@ def _configuration(args, params, names, bounds) -> dict:
         "init": not args.no_init, "scan": list(_scan(args.scan)), "rod_modes": args.rod_modes,
         "rtol": args.rtol, "warmup": args.warmup, "compiled": not args.interpreted, "ci": args.ci,
         "chi2_max": args.chi2_max,
+        "revolutions": args.revolutions, "start_revolution": args.start_revolution, "spread": args.spread,
+        "block_revolutions": args.block_revolutions,
     }
 
 
@@ -172,6 +197,8 @@ def _run(args) -> int:
                          "fit one file: xh-fit FILE.csv; a fleet: xh-fit --batch 'DIR/*.csv'")
     if args.batch is None and args.data is None:
         raise UsageError("no data file given", "xh-fit FILE.csv, or xh-fit --batch 'DIR/*.csv' for many files")
+    if args.batch is not None and args.spread:
+        raise UsageError("--spread applies to a single file", "fit the file on its own: xh-fit FILE.csv --spread N")
     if args.scheduler is not None and args.batch is None:
         raise UsageError("--scheduler applies to --batch only",
                          "a single fit runs in this process (--workers N spreads its finite differences)")
@@ -185,8 +212,11 @@ def _run_single(args) -> int:
     from ..io import prepare_output_dir, save_figure, write_json
     from ..physics.kinematics import crank_speed
 
+    from ..estimation.spread import SpreadOptions
+
     t_start = time.perf_counter()
     opts, params, names, bounds, use = _resolve(args)
+    SpreadOptions(blocks=args.spread or 0, block_revolutions=args.block_revolutions).validate()
     period = 2 * math.pi / crank_speed(params)
     data = load_dataset(args.data, period=period, time_col=args.time_col,
                         channels=parse_channel_map(args.channel), accel_units=args.accel_units, use=use)
@@ -197,15 +227,18 @@ def _run_single(args) -> int:
     try:
         result = fit(data, params, names, bounds=bounds, bias=args.bias, rod_modes=args.rod_modes,
                      rtol=args.rtol, warmup=args.warmup, compiled=False if args.interpreted else "auto",
-                     options=opts)
+                     options=opts, revolutions=args.revolutions, start_revolution=args.start_revolution)
         if not result.fitted:  # the simulation fails even at the best point found
             raise SolverError("the model could not be simulated at any point the fit tried",
                               "check the parameter set (--set) and the bounds (--bounds)")
+        spread = _spread(args, data, params, result, names, bounds, opts)
     except BaseException:
         if created_empty and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # leave nothing behind for a run that produced nothing
         raise
     summary = fit_summary(result, data, params, _configuration(args, params, names, bounds), str(args.data))
+    if spread is not None:
+        summary["d_spread"] = spread.to_dict()
     code = summary["exit_code"]
     summary.update({
         "command": " ".join(["xh-fit", *(sys.argv[1:] if args.argv is None else args.argv)]),
@@ -215,11 +248,32 @@ def _run_single(args) -> int:
     if not args.no_plots:
         from ..plotting.fit import plot_fit
 
-        save_figure(plot_fit(result), out / "fit.png")
+        save_figure(plot_fit(result, spread=spread), out / "fit.png")
         summary["figures"] = ["fit.png"]
     write_json(out / "fit.json", summary)
     _report(args, summary, str(result), out)
     return code
+
+
+def _spread(args, data, params, result, names, bounds, opts):
+    """The revolution-to-revolution spread (``--spread``; default: on when the window is not the record)."""
+    from ..estimation.spread import DEFAULT_BLOCKS, SpreadOptions, block_spread
+
+    blocks = args.spread
+    if blocks is None:
+        blocks = DEFAULT_BLOCKS if result.dataset.get("samples", data.n) < data.n else 0
+    so = SpreadOptions(blocks=blocks, block_revolutions=args.block_revolutions)
+    so.validate()
+    if blocks == 0:
+        return None
+    spread = block_spread(data, params, result, names, bounds=bounds, options=opts, spread=so,
+                          rod_modes=args.rod_modes, compiled=False if args.interpreted else "auto")
+    st = spread.to_dict()
+    if "std" in st:
+        log.info("d spread over %d block(s) of %d revolution(s): mean %.6g m, std %.3g m (%.2g x the blocks' "
+                 "standard error), %.1f s", st["blocks_fitted"], so.block_revolutions, st["mean"], st["std"],
+                 st["std_over_stderr"], spread.wall_s)
+    return spread
 
 
 def _report(args, payload: dict, text: str, out) -> None:
@@ -268,6 +322,7 @@ def _run_batch(args) -> int:
         warmup=args.warmup, compiled=False if args.interpreted else "auto", options=opts,
         time_col=args.time_col, channel_map=parse_channel_map(args.channel), accel_units=args.accel_units,
         use=use, plots=not args.no_plots, log_level=logging.DEBUG if verbose else logging.WARNING,
+        revolutions=args.revolutions, start_revolution=args.start_revolution,
         configuration=_configuration(args, params, names, bounds))
     items = read_items(files)
     log.info("%d file(s) match %r; fitting on %s", len(items), args.batch,

@@ -33,15 +33,23 @@ __all__ = ["DEFAULT_FIT", "DERIVED", "Dataset", "FitParameter", "FitResult", "In
 
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = False, rod_modes: int = 4,
         rtol: float = 1e-8, warmup: int = 1, linear_solver: str | None = "qr", compiled="auto",
-        options: OptimiserOptions | None = None, progress=None) -> FitResult:
+        options: OptimiserOptions | None = None, progress=None, revolutions=None,
+        start_revolution: int = 0) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
     A phase offset is estimated when ``data`` has no crank-angle column; a sensor bias per
-    channel with ``bias=True``. See :class:`~xh_dae.estimation.optimiser.Optimiser`.
+    channel with ``bias=True``. Only the window of ``revolutions`` revolutions from revolution
+    ``start_revolution`` (counted from 0) is fitted, :meth:`Dataset.window` (default
+    :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole).
+    See :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
+    import math
+
+    from ..physics.kinematics import crank_speed
     from .parameters import parse_fit_names
 
     names = parse_fit_names(names)
+    data = data.window(2 * math.pi / crank_speed(params), revolutions, start_revolution)
     phase = data.crank_angle is None
     import numpy as np
 

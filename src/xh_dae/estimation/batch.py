@@ -79,6 +79,8 @@ class BatchSettings:
         in one process).
     time_col, channel_map, accel_units, use
         As :func:`~xh_dae.estimation.load_dataset`.
+    revolutions, start_revolution
+        The fitted window of every file, as :func:`xh_dae.estimation.fit`.
     plots
         Render ``fit.png`` for every fitted file.
     log_level
@@ -98,8 +100,10 @@ class BatchSettings:
     options: object = None
     time_col: str = "time [s]"
     channel_map: dict = field(default_factory=dict)
-    accel_units: str = "m/s^2"
+    accel_units: str | None = None
     use: list | None = None
+    revolutions: object = None
+    start_revolution: int = 0
     plots: bool = True
     log_level: int = logging.WARNING
     configuration: dict = field(default_factory=dict)
@@ -239,7 +243,8 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
                 opts.workers = None
             result = fit(data, settings.params, settings.names, bounds=settings.bounds, bias=settings.bias,
                          rod_modes=settings.rod_modes, rtol=settings.rtol, warmup=settings.warmup,
-                         compiled=settings.compiled, options=opts)
+                         compiled=settings.compiled, options=opts, revolutions=settings.revolutions,
+                         start_revolution=settings.start_revolution)
             if not result.fitted:
                 raise SolverError("the model could not be simulated at any point the fit tried",
                                   "check the parameter set (--set) and the bounds (--bounds)")

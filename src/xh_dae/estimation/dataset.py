@@ -17,18 +17,41 @@ non-numeric cells (column, row and value), NaN/inf or empty cells (column and ro
 non-increasing or duplicate time (rows), fewer samples than one revolution. Row numbers count
 data rows from 1 (the header is line 1 of the file, data row *k* is line *k* + 1).
 
-Irregular sampling (a sampling interval that differs from the median by more than
-:data:`IRREGULAR_TOLERANCE`) is resampled onto a uniform grid with the median interval by linear
-interpolation, with a warning (logged and kept in :attr:`Dataset.warnings`).
+Acceleration units: a column's own unit in its name, ``a_y3 [g]`` or ``a_y3 [m/s^2]``, is used
+(``a_y3 [g]`` and ``a3 [g]`` are recognised as the model channels without a mapping); a column
+without one is in ``accel_units`` (default m/s²). An explicit ``accel_units`` applies to every
+channel; where it contradicts a column's unit it wins, with a warning.
+
+Time. The time column is in seconds: a sampling rate outside :data:`RATE_RANGE` (1 kHz – 1 MHz)
+is a DataError that names the rate and the unit the times are probably in (ms, µs, ...).
+A uniform clock printed with limited digits (e.g. 9 significant digits at 60 s: the last digit
+is 1e-7 s, 0.5 % of a 51.2-kHz interval) is recognised as such (:func:`uniform_clock`) and
+replaced by the uniform clock, without a warning. Irregular sampling (intervals that differ from
+the median by more than :data:`IRREGULAR_TOLERANCE` and are not such a rounding) is resampled
+onto a uniform grid with the median interval by linear interpolation, with a warning (logged and
+kept in :attr:`Dataset.warnings`).
+
+Reading. A well-formed file is read by pandas' C parser straight into float64, only the columns
+used (3 M rows × 3 columns in about 1 s); anything the fast path does not accept (a non-numeric
+cell, NaN, an empty cell, ragged rows, a bad header, ...) is read again by the checking reader,
+which names the problem (column, rows, value).
+
+Windows. :meth:`Dataset.window` selects the revolutions a fit uses (``xh-fit --revolutions N
+--start-revolution K``): revolution *k* (counted from 0) holds the samples with
+:math:`kP \le t - t_0 < (k+1)P`, :math:`P` the crank period of the parameter set's speed. By
+default :data:`DEFAULT_REVOLUTIONS` revolutions are fitted, so that a fit's memory and time do not
+grow with the record.
 """
 
 from __future__ import annotations
 
+import codecs
 import csv
 import hashlib
 import io
 import logging
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,8 +72,17 @@ MODEL_CHANNELS: dict[str, tuple[str, str]] = {
     C.A3: ("acceleration", "x3"),
 }
 #: relative deviation of a sampling interval from the median above which data are resampled
+#: (unless the times are a uniform clock's rounding, :func:`uniform_clock`)
 IRREGULAR_TOLERANCE = 1e-3
+#: sampling rates [Hz] an accelerometer record may have; outside, the time column is in other units
+RATE_RANGE = (1e3, 1e6)
+#: revolutions a fit uses by default (``xh-fit --revolutions``): the records of the recovery study,
+#: of ``xh-synth`` and the shipped sample are 2 revolutions, fitted whole as before
+DEFAULT_REVOLUTIONS = 2
+#: acceleration units in a column name, ``a_y3 [g]``
+ACCEL_UNITS = {"g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2", "m/s\u00b2": "m/s^2", "m s^-2": "m/s^2"}
 _MAX_LISTED = 8
+_EPS = np.finfo(float).eps
 
 
 def channel_label(name: str) -> str:
@@ -126,11 +158,18 @@ class Dataset:
     columns : dict
         Model label -> the CSV column it was read from (including time and crank angle).
     accel_units : str
-        ``"m/s^2"`` or ``"g"`` (as in the file; values here are always m/s²).
+        ``"m/s^2"`` or ``"g"`` (as in the file; values here are always m/s²); with channels in
+        different units, ``"a_y3 [m/s^2]: g, a3 [m/s^2]: m/s^2"``.
     resampled : bool
         True if irregular sampling was resampled.
     warnings : list of str
         Warnings raised while loading (also logged).
+    clock : dict
+        How the time grid was obtained: ``{"kind": "uniform"}`` (intervals equal within
+        :data:`IRREGULAR_TOLERANCE`), ``"rounded uniform"`` (:func:`uniform_clock`, with the
+        printed digits and the largest deviation) or ``"resampled"``.
+    window_info : dict or None
+        For a window of a record (:meth:`window`): its revolutions and where it lies in the record.
     """
 
     time: np.ndarray
@@ -142,6 +181,8 @@ class Dataset:
     accel_units: str = "m/s^2"
     resampled: bool = False
     warnings: list[str] = field(default_factory=list)
+    clock: dict = field(default_factory=lambda: {"kind": "uniform"})
+    window_info: dict | None = None
 
     @property
     def n(self) -> int:
@@ -167,6 +208,19 @@ class Dataset:
     def channel_names(self) -> list[str]:
         return list(self.channels)
 
+    def _copy(self, sl=slice(None), **changes) -> Dataset:
+        """A copy of the samples ``sl`` (own arrays: a window does not keep the record alive)."""
+        def cut(a):
+            return a if sl == slice(None) else np.array(a[sl])
+
+        fields = dict(time=cut(self.time), channels={k: cut(v) for k, v in self.channels.items()},
+                      crank_angle=None if self.crank_angle is None else cut(self.crank_angle),
+                      source=self.source, sha256=self.sha256, columns=dict(self.columns),
+                      accel_units=self.accel_units, resampled=self.resampled, warnings=list(self.warnings),
+                      clock=dict(self.clock), window_info=self.window_info)
+        fields.update(changes)
+        return Dataset(**fields)
+
     def select(self, names) -> Dataset:
         """A copy with only the channels ``names`` (labels or short names)."""
         labels = [channel_label(n) for n in names]
@@ -174,18 +228,102 @@ class Dataset:
         if missing:
             raise DataError(f"channel(s) {', '.join(map(repr, missing))} not in the data",
                             "the data has " + ", ".join(map(repr, self.channels)))
-        return Dataset(self.time, {lb: self.channels[lb] for lb in labels}, self.crank_angle,
-                       self.source, self.sha256, dict(self.columns), self.accel_units,
-                       self.resampled, list(self.warnings))
+        return self._copy(channels={lb: self.channels[lb] for lb in labels})
+
+    def complete_revolutions(self, period: float) -> int:
+        """Whole revolutions of ``period`` [s] the samples cover (n · dt / period, rounded down)."""
+        return int(math.floor(self.duration / period + 1e-6))
+
+    def revolution_index(self, k: float, period: float) -> int:
+        """Index of the first sample of revolution ``k`` (counted from 0): t - t0 >= k · period."""
+        # a sample within 1e-9 of a period of the boundary belongs to the later revolution
+        return int(np.searchsorted(self.time - self.time[0], k * period - 1e-9 * period, side="left"))
+
+    def window(self, period: float, revolutions: int | str | None = None, start: int = 0) -> Dataset:
+        """The samples of revolutions ``start`` ... ``start + revolutions - 1`` (counted from 0).
+
+        Parameters
+        ----------
+        period
+            Crank period [s] (2π/ω of the parameter set's speed).
+        revolutions
+            Number of revolutions; ``"all"``: every sample from revolution ``start`` on;
+            ``None`` (default): :data:`DEFAULT_REVOLUTIONS`, or everything from ``start`` when the
+            record is shorter than that (a short record is fitted whole).
+        start
+            Revolutions skipped from the first sample.
+
+        Returns
+        -------
+        Dataset
+            A copy of the window (times as in the file), with :attr:`window_info`.
+
+        Raises
+        ------
+        UsageError
+            For a revolution count that is not a positive integer or ``"all"``, or a negative start.
+        DataError
+            If the requested revolutions are not all in the record (the message says how many
+            there are).
+        """
+        from ..errors import UsageError
+
+        if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or start < 0:
+            raise UsageError(f"--start-revolution {start!r} must be an integer >= 0",
+                             "revolutions are counted from 0 (the first revolution of the record)")
+        start = int(start)
+        total = self.complete_revolutions(period)
+        rev_text = f"{self.duration / period:.4g} revolutions of {period:.6g} s ({total} complete)"
+        if start > 0 and start >= total:
+            raise DataError(f"{self.source}: --start-revolution {start} is beyond the record: it holds "
+                            f"{rev_text}, counted from 0",
+                            f"choose --start-revolution 0 ... {max(total - 1, 0)}")
+        default = revolutions is None
+        if default:
+            n_rev = DEFAULT_REVOLUTIONS if start + DEFAULT_REVOLUTIONS <= total else None
+        elif isinstance(revolutions, str):
+            if revolutions.strip().lower() != "all":
+                try:
+                    revolutions = int(revolutions)
+                except ValueError:
+                    raise UsageError(f"--revolutions {revolutions!r} is not a number of revolutions",
+                                     "give a positive integer or 'all'") from None
+                return self.window(period, revolutions, start)
+            n_rev = None
+        else:
+            if isinstance(revolutions, bool) or int(revolutions) != revolutions or revolutions < 1:
+                raise UsageError(f"--revolutions {revolutions!r} must be a positive integer or 'all'",
+                                 f"e.g. --revolutions {DEFAULT_REVOLUTIONS}")
+            n_rev = int(revolutions)
+            if start + n_rev > total:
+                raise DataError(f"{self.source}: --revolutions {n_rev} --start-revolution {start} asks for "
+                                f"revolutions {start}-{start + n_rev - 1}, but the record holds {rev_text}, "
+                                "counted from 0",
+                                f"fit at most {max(total - start, 0)} revolutions from revolution {start}, "
+                                "start earlier, or use --revolutions all")
+        i0 = self.revolution_index(start, period) if start else 0
+        i1 = self.n if n_rev is None else self.revolution_index(start + n_rev, period)
+        info = {"start_revolution": start, "revolutions": n_rev if n_rev is not None else "all",
+                "requested": "default" if default else revolutions,
+                "first_sample": i0, "samples": i1 - i0, "t_start_s": float(self.time[i0]),
+                "record_samples": self.n, "record_duration_s": self.duration,
+                "record_revolutions": self.duration / period, "period_s": period}
+        if i1 - i0 < 2:
+            raise DataError(f"{self.source}: the window of revolutions from {start} holds {i1 - i0} sample(s)",
+                            "choose an earlier --start-revolution")
+        return self._copy(slice(i0, i1), window_info=info)
 
     def describe(self) -> dict:
         """Summary for ``fit.json``: source, checksum, samples, rate, channels, mapping, warnings."""
-        return {"source": self.source, "sha256": self.sha256, "samples": self.n,
-                "sample_rate_Hz": self.sample_rate, "duration_s": self.duration,
-                "t_start_s": float(self.time[0]), "channels": self.channel_names,
-                "crank_angle_column": self.crank_angle is not None, "columns": dict(self.columns),
-                "accel_units": self.accel_units, "resampled": self.resampled,
-                "warnings": list(self.warnings)}
+        out = {"source": self.source, "sha256": self.sha256, "samples": self.n,
+               "sample_rate_Hz": self.sample_rate, "duration_s": self.duration,
+               "t_start_s": float(self.time[0]), "channels": self.channel_names,
+               "crank_angle_column": self.crank_angle is not None, "columns": dict(self.columns),
+               "accel_units": self.accel_units, "resampled": self.resampled,
+               "warnings": list(self.warnings), "clock": dict(self.clock)}
+        if self.window_info is not None:
+            out["window"] = dict(self.window_info)
+        return out
 
     def to_frame(self) -> pd.DataFrame:
         """The data as a DataFrame with the model's column labels (SI units)."""
@@ -196,8 +334,14 @@ class Dataset:
         return pd.DataFrame(cols)
 
 
+def _unit_in_name(name: str) -> str | None:
+    """The acceleration unit in a column name, ``"a_y3 [g]"`` -> ``"g"`` (None: none recognised)."""
+    m = re.search(r"\[([^\[\]]*)\]\s*$", name)
+    return ACCEL_UNITS.get(m.group(1).strip()) if m else None
+
+
 def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
-                 channels: Mapping[str, str] | None = None, accel_units: str = "m/s^2",
+                 channels: Mapping[str, str] | None = None, accel_units: str | None = None,
                  use: list[str] | None = None) -> Dataset:
     """Read and check an accelerometer CSV file (module doc); resample irregular sampling.
 
@@ -213,9 +357,10 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     channels
         Model label -> CSV column name, for channels whose CSV names differ from the model's
         (``"crank angle [deg]"`` may be mapped too). Columns with the model's own names are
-        picked up without a mapping.
+        picked up without a mapping, and so are ``a_y3 [g]`` and ``a3 [g]``.
     accel_units
-        ``"m/s^2"`` or ``"g"``.
+        ``"m/s^2"`` or ``"g"`` for every channel; ``None`` (default): each column's unit from its
+        name (``[g]``, ``[m/s^2]``), m/s² if it has none.
     use
         Only these model channels (labels or short names); default: every channel found.
 
@@ -228,7 +373,7 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     DataError
         For every problem listed in the module doc (exit code 3).
     """
-    if accel_units not in ("m/s^2", "g"):
+    if accel_units is not None and accel_units not in ("m/s^2", "g"):
         from ..errors import UsageError
 
         raise UsageError(f"--accel-units {accel_units!r} is not supported", "use m/s^2 or g")
@@ -236,21 +381,26 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     if isinstance(source, pd.DataFrame):
         raw = source.astype(str)
         name, digest = "<frame>", None
+        header = [str(c) for c in raw.columns]
+
+        def read(cols):
+            return {c: _numeric(raw, c, name) for c in cols}
     else:
         path = Path(source)
         name = str(path)
-        raw = _read_text_table(path)
-        digest = sha256_of(path)
-    header = [str(c) for c in raw.columns]
+        header, digest, read = _csv_reader(path)
     # ---- which columns
     time_name = mapping.pop(C.TIME, None) or time_col
     ca_name = mapping.pop(C.CRANK_ANGLE, None)
     wanted: dict[str, str] = {}
     for label in MODEL_CHANNELS:
+        in_g = f"{C.name_of(label)} [g]"
         if label in mapping:
             wanted[label] = mapping[label]
         elif label in header:
             wanted[label] = label
+        elif in_g in header:
+            wanted[label] = in_g
     if use is not None:
         labels = [channel_label(u) for u in use]
         wanted = {k: v for k, v in wanted.items() if k in labels}
@@ -270,10 +420,23 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
                         + ", ".join(map(repr, header)),
                         "name the columns like the simulator's output, or map them with "
                         "--time-col NAME and --channel 'a_y3 [m/s^2]=CSVNAME'")
+    # ---- units
+    warnings: list[str] = []
+    units: dict[str, str] = {}
+    for label, col in wanted.items():
+        own = _unit_in_name(col)
+        units[label] = accel_units or own or "m/s^2"
+        if accel_units is not None and own is not None and own != accel_units:
+            msg = (f"{name}: column {col!r} says its unit is {own}, --accel-units says {accel_units}: "
+                   f"read as {accel_units}")
+            log.warning(msg)
+            warnings.append(msg)
     # ---- numbers
-    t = _numeric(raw, time_name, name)
-    data = {label: _numeric(raw, col, name) for label, col in wanted.items()}
-    ca = _numeric(raw, ca_name, name) if ca_name else None
+    cols = read([time_name, *wanted.values()] + ([ca_name] if ca_name else []))
+    t = cols[time_name]
+    data = {label: cols[col] for label, col in wanted.items()}
+    ca = cols[ca_name] if ca_name else None
+    del cols
     n = t.size
     if n < 2:
         raise DataError(f"{name}: only {n} data row(s)", "a fit needs at least one revolution of samples")
@@ -287,13 +450,21 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         raise DataError(f"{name}: time is not strictly increasing: {what} at rows {i + 1} and {i + 2} "
                         f"({t[i]:.9g} s then {t[i + 1]:.9g} s); {bad.size} such step(s) in column "
                         f"{time_name!r}", "sort the samples by time and remove duplicate rows")
-    scale = 9.80665 if accel_units == "g" else 1.0
-    data = {k: v * scale for k, v in data.items()}
-    warnings: list[str] = []
     med = float(np.median(dt))
+    _check_rate(1.0 / med, name, time_name)
+    data = {k: v * G0 if units[k] == "g" else v for k, v in data.items()}
     dev = float(np.max(np.abs(dt - med)) / med)
+    del dt
     resampled = False
-    if dev > IRREGULAR_TOLERANCE:
+    clock = {"kind": "uniform"}
+    rounded = uniform_clock(t) if dev > IRREGULAR_TOLERANCE else None
+    if rounded is not None:
+        # a uniform clock printed with limited digits: use the clock itself
+        t0, step, clock = rounded
+        t = t0 + step * np.arange(n)
+        log.info("%s: the time column is a uniform clock of %.9g s rounded to %s (largest deviation "
+                 "%.3g s); using the uniform clock", name, step, clock["digits"], clock["max_deviation_s"])
+    elif dev > IRREGULAR_TOLERANCE:
         m = math.floor((t[-1] - t[0]) / med + 1e-9) + 1
         tu = t[0] + med * np.arange(m)
         data = {k: np.interp(tu, t, v) for k, v in data.items()}
@@ -306,6 +477,7 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         log.warning(msg)
         warnings.append(msg)
         t, n, resampled = tu, m, True
+        clock = {"kind": "resampled", "max_interval_deviation": dev}
     else:
         # a uniform grid to round-off: rebuild it exactly (CSV rounding of the time column)
         t = t[0] + (t[-1] - t[0]) * np.arange(n) / (n - 1)
@@ -331,7 +503,217 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     cols = {C.TIME: time_name, **{k: v for k, v in wanted.items()}}
     if ca_name:
         cols[C.CRANK_ANGLE] = ca_name
-    return Dataset(t, data, theta, name, digest, cols, accel_units, resampled, warnings)
+    kinds = set(units.values())
+    unit_text = kinds.pop() if len(kinds) == 1 else ", ".join(f"{k}: {u}" for k, u in units.items())
+    return Dataset(t, data, theta, name, digest, cols, unit_text, resampled, warnings, clock)
+
+
+#: likely units of a time column whose rate is out of range: name, factor to seconds
+_TIME_UNITS = (("ms", 1e-3), ("\u00b5s", 1e-6), ("ns", 1e-9), ("min", 60.0), ("h", 3600.0))
+
+
+def _check_rate(rate: float, name: str, time_name: str) -> None:
+    """DataError if the sampling rate is outside :data:`RATE_RANGE`, naming the likely unit."""
+    lo, hi = RATE_RANGE
+    if lo <= rate <= hi:
+        return
+    msg = (f"{name}: the time column {time_name!r} gives a sampling rate of {rate:.6g} Hz (interval "
+           f"{1 / rate:.6g}), outside the {lo / 1e3:g} kHz - {hi / 1e6:g} MHz of accelerometer records")
+    for unit, factor in _TIME_UNITS:
+        if lo <= rate / factor <= hi:
+            fix = f"divide it by {round(1 / factor)}" if factor < 1 else f"multiply it by {factor:g}"
+            raise DataError(f"{msg}: the times look like {unit} ({rate / factor:.6g} Hz if they are)",
+                            f"write the time column in seconds ({fix})")
+    raise DataError(msg, "the time column must be in seconds; check that it is the time (--time-col NAME)")
+
+
+def _print_quantum(t: np.ndarray) -> tuple[np.ndarray, str]:
+    """The last printed digit's unit of every value of ``t`` (a bound valid for both ``%.Ng`` and
+    ``%.Nf`` printing): ``max(10^-J, 10^(e - D + 1))`` with ``J`` the most decimals and ``D`` the
+    most significant digits any value needs, ``e`` the value's decimal exponent."""
+    a = np.abs(t)
+    decimals = np.full(a.size, 0, dtype=np.int64)
+    todo = np.nonzero(a > 0)[0]
+    for j in range(18):
+        x = a[todo] * 10.0 ** j
+        ok = np.abs(x - np.rint(x)) <= 4 * _EPS * x
+        decimals[todo[ok]] = j
+        todo = todo[~ok]
+        if not todo.size:
+            break
+    decimals[todo] = 17  # not a short decimal: printed at full precision
+    exp10 = np.floor(np.log10(np.where(a > 0, a, 1.0))).astype(np.int64)
+    J = int(decimals.max())
+    D = int(np.max(np.where(a > 0, exp10 + decimals + 1, 0)))
+    q = np.maximum(10.0 ** -J, 10.0 ** (exp10 - D + 1))
+    return q, f"{D} significant digits ({J} decimals)"
+
+
+def uniform_clock(t: np.ndarray) -> tuple[float, float, dict] | None:
+    r"""Is ``t`` a uniform clock :math:`t_0 + k\,\Delta t` rounded to the printed digits?
+
+    The line is fitted by least squares and its intercept centred between the extreme residuals;
+    the times are accepted as the rounding of that clock when every residual is at most half a
+    unit of the value's last printed digit (:func:`_print_quantum`), plus the uncertainty of the
+    fitted line (:math:`2q/\sqrt n`, q the largest unit) and float round-off.
+
+    Returns
+    -------
+    (t0, dt, info) or None
+        The clock and ``{"kind": "rounded uniform", "digits", "max_deviation_s",
+        "half_unit_s"}``; None if the times are not such a rounding (truly irregular).
+    """
+    n = t.size
+    if n < 3:
+        return None
+    k = np.arange(n, dtype=float)
+    kc = k - (n - 1) / 2
+    tm = float(np.mean(t))
+    step = float(np.dot(kc, t - tm) / np.dot(kc, kc))
+    r = t - (tm + step * kc)
+    shift = 0.5 * (float(r.max()) + float(r.min()))
+    r -= shift
+    t0 = tm + shift - step * (n - 1) / 2
+    q, digits = _print_quantum(t)
+    tol = 0.5 * q + 2 * float(q.max()) / math.sqrt(n) + 8 * _EPS * np.abs(t)
+    if not (step > 0 and np.all(np.abs(r) <= tol)):
+        return None
+    return t0, step, {"kind": "rounded uniform", "digits": digits, "max_deviation_s": float(np.max(np.abs(r))),
+                      "half_unit_s": float(0.5 * q.max()), "dt_s": step}
+
+
+def _csv_reader(path: Path):
+    """Header, SHA-256 and a column reader of a CSV file.
+
+    The file is streamed once (SHA-256, NUL bytes, UTF-8, the header line). A well-formed file's
+    columns are then read by pandas' C parser as float64, only those asked for; whatever that
+    path does not accept is read by the checking reader (:func:`_read_text_table`,
+    :func:`_numeric`), which raises the DataError naming the problem.
+    """
+    checked = _stream_check(path)
+    if checked is None:  # something unusual: the checking reader finds and names it
+        raw = _read_text_table(path)
+        return [str(c) for c in raw.columns], sha256_of(path), lambda cols: {c: _numeric(raw, c, str(path))
+                                                                            for c in cols}
+    header, digest = checked
+
+    def read(cols):
+        fast = _read_fast(path, cols)
+        if fast is not None:
+            return fast
+        raw = _read_text_table(path)
+        return {c: _numeric(raw, c, str(path)) for c in cols}
+
+    return header, digest, read
+
+
+def _stream_check(path: Path) -> tuple[list[str], str] | None:
+    """(header, SHA-256) of a file the fast reader may read; None to leave it to the checking reader.
+
+    The file is streamed once in 4 MB chunks: the SHA-256, no NUL bytes, valid UTF-8, a header
+    row of unique, non-empty names separated by commas, at least one data row, no quotes after
+    the header and every non-blank line with as many commas as the header (pandas' C parser
+    with ``usecols`` would accept ragged rows silently).
+    """
+    h = hashlib.sha256()
+    dec = codecs.getincrementaldecoder("utf-8-sig")()
+    pending = b""  # bytes before the header line is complete
+    header: list[str] | None = None
+    commas = 0
+    carry, carry_blank = 0, True  # commas and blankness of the unterminated line so far
+    has_data = False
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 22), b""):
+                h.update(chunk)
+                if b"\x00" in chunk:
+                    return None
+                dec.decode(chunk)
+                if header is None:
+                    pending += chunk
+                    text = pending.lstrip()
+                    if b"\n" not in text:
+                        continue
+                    line, _, chunk = text.partition(b"\n")
+                    pending = b""
+                    try:
+                        line_text = line.decode("utf-8-sig").rstrip("\r")
+                        header = [c.strip() for c in next(csv.reader([line_text], skipinitialspace=True))]
+                    except (UnicodeDecodeError, csv.Error, StopIteration):
+                        return None
+                    if "," not in line_text or len(set(header)) != len(header) or "" in header:
+                        return None
+                    commas = len(header) - 1
+                b = np.frombuffer(chunk, dtype=np.uint8)
+                if not b.size:
+                    continue
+                if np.any(b == 34):  # a quote in the data: the checking reader handles quoting
+                    return None
+                nl = np.flatnonzero(b == 10)
+                cpos = np.flatnonzero(b == 44)
+                regular = _regular_lines(nl, cpos, commas, carry)
+                if regular is not None:  # every line of the chunk has its commas
+                    has_data = has_data or nl.size > 0
+                    carry = regular
+                    carry_blank = (carry_blank if nl.size == 0 else True) and not chunk[nl[-1] + 1 if nl.size
+                                                                                          else 0:].strip()
+                    continue
+                counts = np.bincount(np.searchsorted(nl, cpos), minlength=nl.size + 1)
+                counts[0] += carry
+                starts = np.concatenate([[0], nl + 1])
+                for k in np.flatnonzero(counts[:nl.size] != commas):
+                    blank = not chunk[starts[k]:nl[k]].strip() and (k > 0 or carry_blank)
+                    if counts[k] != 0 or not blank:
+                        return None
+                has_data = has_data or bool(np.any(counts[:nl.size] == commas))
+                tail = chunk[starts[-1]:]
+                carry = int(counts[-1])
+                carry_blank = (carry_blank if nl.size == 0 else True) and not tail.strip()
+            dec.decode(b"", final=True)
+    except (OSError, UnicodeDecodeError):
+        return None
+    if header is None:
+        return None
+    if carry != commas and (carry != 0 or not carry_blank):  # the last, unterminated line
+        return None
+    has_data = has_data or (carry == commas and not carry_blank)
+    return (header, h.hexdigest()) if has_data else None
+
+
+def _regular_lines(nl: np.ndarray, cpos: np.ndarray, m: int, carry: int) -> int | None:
+    """Commas of the unterminated last line if every line ending in this chunk has ``m`` commas
+    (the first one ``carry`` of them before the chunk) and the last at most ``m``; else None
+    (a blank or ragged line: counted line by line)."""
+    lines = nl.size
+    j0 = m - carry
+    if lines == 0 or j0 < 0 or cpos.size < j0 + m * (lines - 1):
+        return None
+    if (j0 and cpos[j0 - 1] > nl[0]) or (j0 < cpos.size and cpos[j0] < nl[0]):
+        return None
+    block = cpos[j0:j0 + m * (lines - 1)].reshape(lines - 1, m)
+    if np.any(block[:, 0] < nl[:-1]) or np.any(block[:, -1] > nl[1:]):
+        return None
+    tail = cpos[j0 + m * (lines - 1):]
+    if tail.size > m or (tail.size and tail[0] < nl[-1]):
+        return None
+    return int(tail.size)
+
+
+def _read_fast(path: Path, cols) -> dict[str, np.ndarray] | None:
+    """Columns ``cols`` as float64 by pandas' C parser; None if it fails or a value is not finite."""
+    wanted = set(cols)
+    try:
+        df = pd.read_csv(path, sep=",", usecols=lambda c: str(c).strip() in wanted, dtype=np.float64,
+                         engine="c", encoding="utf-8-sig", skipinitialspace=True, skip_blank_lines=True)
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):
+        return None
+    df.columns = [str(c).strip() for c in df.columns]
+    if set(df.columns) != wanted or len(df) == 0:
+        return None
+    out = {c: df[c].to_numpy(dtype=np.float64) for c in cols}
+    if not all(np.all(np.isfinite(v)) for v in out.values()):
+        return None
+    return out
 
 
 def _read_text_table(path: Path) -> pd.DataFrame:

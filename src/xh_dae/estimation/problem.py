@@ -193,15 +193,20 @@ class Problem:
     def _stack(self, model: dict) -> np.ndarray:
         return np.concatenate([model[c] for c in self.channels])
 
-    def evaluate(self, u) -> Evaluation:
-        """Residual at ``u`` (cached); a failed simulation gives :data:`FAILED_RESIDUAL`."""
+    def evaluate(self, u, rates: bool | None = None) -> Evaluation:
+        """Residual at ``u`` (cached); a failed simulation gives :data:`FAILED_RESIDUAL`.
+
+        ``rates``: also the model's time derivatives (the phase column); default when the phase
+        is fitted. The forward-difference points do without (they cost as much as the simulation).
+        """
         u = np.asarray(u, dtype=float).copy()
         key = u.tobytes()
-        if key in self._cache:
+        rates = self.pvec.has_phase if rates is None else bool(rates)
+        if key in self._cache and (not rates or self._cache[key].rates is not None or not self._cache[key].ok):
             self._cache.move_to_end(key)
             return self._cache[key]
         try:
-            model, rates = self.model_channels(u, rates=self.pvec.has_phase)
+            model, rates = self.model_channels(u, rates=rates)
             r = (self._stack(model) - self.y) * self.w
             if not np.all(np.isfinite(r)):
                 raise SolverError("the simulation returned NaN/Inf", "check the parameter values")
@@ -298,12 +303,12 @@ class Problem:
         if self.workers and self.workers > 1 and len(pts) > 1:
             results = self._parallel_residuals([v for _, _, v in pts])
         else:
-            results = [self.evaluate(v) for _, _, v in pts]
+            results = [self.evaluate(v, rates=False) for _, _, v in pts]
         for k, ((i, h, v), ev) in enumerate(zip(pts, results)):
             if not ev.ok:  # retry on the other side
                 v2 = u.copy()
                 v2[i] -= h
-                ev = self.evaluate(v2)
+                ev = self.evaluate(v2, rates=False)
                 h = -h
             if ev.ok:
                 cols[:, k] = (ev.r - base.r) / h

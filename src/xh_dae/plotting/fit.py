@@ -7,7 +7,7 @@ import numpy as np
 from .style import crank_angle_axis, new_figure
 
 
-def plot_fit(result, title: str | None = None):
+def plot_fit(result, title: str | None = None, spread=None):
     """Measured (dots) vs fitted (line) for every channel over one revolution, residuals below.
 
     Samples from several revolutions are folded onto one (crank angle modulo 360°).
@@ -19,6 +19,9 @@ def plot_fit(result, title: str | None = None):
         ``fitted``).
     title
         Figure title (default: the estimates of the physical parameters).
+    spread
+        A :class:`~xh_dae.estimation.spread.Spread`: a last panel shows the blocks' d with its
+        standard error against the revolution, and the main estimate.
 
     Returns
     -------
@@ -26,7 +29,8 @@ def plot_fit(result, title: str | None = None):
     """
     channels = list(result.measured)
     n = len(channels)
-    fig, axes = new_figure(2 * n, 1, figsize=(9.0, 3.4 * n + 0.6))
+    extra = 1 if spread is not None and spread.blocks else 0
+    fig, axes = new_figure(2 * n + extra, 1, figsize=(9.0, 3.4 * n + 0.6 + 2.0 * extra))
     deg = np.degrees(np.mod(np.asarray(result.angles_rad), 2 * np.pi))
     order = np.argsort(deg)
     for k, ch in enumerate(channels):
@@ -45,6 +49,8 @@ def plot_fit(result, title: str | None = None):
         rx.set_ylabel("residual [m/s$^2$]")
         rx.set_title(f"measured − fitted: RMS {rms:.3g} m/s$^2$", fontsize=9)
         crank_angle_axis(rx)
+    if extra:
+        plot_spread(spread, result, axes[-1, 0])
     if title is None:
         parts = []
         for name, e in result.estimates.items():
@@ -54,6 +60,34 @@ def plot_fit(result, title: str | None = None):
         title = "; ".join(parts)
     fig.suptitle(title, fontsize=9)
     return fig
+
+
+def plot_spread(spread, result, ax, name: str = "subsidence", scale: float = 1e6, unit: str = "\u00b5m"):
+    """The blocks' estimates of ``name`` (± standard error) against their first revolution, with the
+    main fit's estimate and its window shaded; returns ``ax``."""
+    ok = [b for b in spread.blocks if b["ok"] and name in b["estimates"]]
+    k = np.array([b["start_revolution"] for b in ok], dtype=float)
+    v = np.array([b["estimates"][name]["value"] for b in ok]) * scale
+    se = np.array([b["estimates"][name]["stderr"] for b in ok]) * scale
+    ax.errorbar(k, v, yerr=se, fmt="o", ms=3, color="tab:blue", capsize=2, label="block re-fit (± s.e.)")
+    main = result.estimates.get(name)
+    if main is not None:
+        ax.axhline(main.value * scale, color="tab:red", lw=0.9, label="fit of the window")
+        ax.axhspan((main.value - main.stderr) * scale, (main.value + main.stderr) * scale, color="tab:red",
+                   alpha=0.15, lw=0)
+    win = (result.dataset or {}).get("window") or {}
+    if win and win.get("revolutions") != "all":
+        ax.axvspan(win["start_revolution"] - 0.5, win["start_revolution"] + win["revolutions"] - 0.5,
+                   color="tab:gray", alpha=0.15, lw=0, label="fitted window")
+    if v.size > 1:
+        ax.set_title(f"revolution-to-revolution spread of {name}: std {np.std(v, ddof=1):.3g} {unit} over "
+                     f"{v.size} blocks of {spread.options.get('block_revolutions', 1)} revolution(s)", fontsize=9)
+    ax.set_xlabel("revolution (from 0)")
+    ax.set_ylabel(f"{name} [{unit}]")
+    ax.ticklabel_format(axis="y", useOffset=False)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    return ax
 
 
 def plot_fleet(rows, name: str = "subsidence", scale: float = 1e3, unit: str = "mm", title: str | None = None):
