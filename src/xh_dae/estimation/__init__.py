@@ -34,20 +34,27 @@ __all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "Dataset", "FitParamete
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
         contact=CONTACT_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
         linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
-        progress=None) -> FitResult:
+        progress=None, revolutions=None, start_revolution: int = 0) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
     Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle
     column; a sensor bias (``bias``) and gain (``gain``) per channel — every accelerometer has
     an offset and a sensitivity known to a few per cent; and the contact parameters ``contact``
     (:data:`~xh_dae.estimation.parameters.CONTACT_NUISANCE`: restitution and guide clearance,
-    never known for a real machine; ``()`` holds them at the parameter set's values). See
+    never known for a real machine; ``()`` holds them at the parameter set's values). Only the
+    window of ``revolutions`` revolutions from revolution ``start_revolution`` (counted from 0)
+    is fitted, :meth:`Dataset.window` (default
+    :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole). See
     :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
+    import math
+
     import numpy as np
 
+    from ..physics.kinematics import crank_speed
     from .parameters import contact_bounds, parse_fit_names
 
+    data = data.window(2 * math.pi / crank_speed(params), revolutions, start_revolution)
     names = parse_fit_names(names)
     contact = [n for n in (contact or ()) if n not in names]
     bounds = dict(bounds or {})
