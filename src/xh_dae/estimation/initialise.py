@@ -90,6 +90,8 @@ class InitOptions:
         the number and spacing of the bounces after each impact shape the smoothed envelope
         more than any other contact detail, so a scan at one wrong restitution picks a wrong
         rod preload to make up for them.
+    stiffness_factors
+        Multiples of the initial contact stiffness the scan covers when it is fitted.
     starts
         Scan candidates that start a continuation.
     rtol
@@ -109,6 +111,7 @@ class InitOptions:
     widths_deg: tuple = (9.0, 2.0)
     scan: tuple = (7, 4)
     restitutions: tuple = (0.3, 0.5, 0.8)
+    stiffness_factors: tuple = (0.3, 1.0, 3.0)
     starts: int = 2
     rtol: float = 1e-6
     max_evaluations: int = 12
@@ -324,6 +327,7 @@ class Initialiser:
             names.index("rod_youngs_modulus") if "rod_youngs_modulus" in names else None)
         self.i_m = next((names.index(n) for n in ("reciprocating_mass", "crosshead_mass") if n in names), None)
         self.i_e = names.index("restitution") if "restitution" in names else None
+        self.i_k = names.index("contact_stiffness") if "contact_stiffness" in names else None
         self.log: list[dict] = []
         self.refined: list[np.ndarray] = []
 
@@ -430,13 +434,20 @@ class Initialiser:
             if self.i_e is not None:  # the bounce pattern changes the envelope most: scan it too
                 it = self.p.pvec.items[self.i_e]
                 rests = [it.to_u(float(np.clip(e, it.lower, it.upper))) for e in self.opt.restitutions]
-            shape = (len(rests), len(loads), len(masses))
-            for ue in rests:
+            stiffs = [None]
+            if self.i_k is not None:  # and the contact's stiffness, relative to its initial value
+                it = self.p.pvec.items[self.i_k]
+                stiffs = [it.to_u(float(np.clip(f * it.initial, it.lower, it.upper)))
+                          for f in self.opt.stiffness_factors]
+            shape = (len(rests) * len(stiffs), len(loads), len(masses))
+            for ue, uk in ((a, b) for a in rests for b in stiffs):
                 for load in loads:
                     for um in masses:
                         u = base.copy()
                         if ue is not None:
                             u[self.i_e] = ue
+                        if uk is not None:
+                            u[self.i_k] = uk
                         if um is not None:
                             u[self.i_m] = um
                         if load is not None:

@@ -43,9 +43,8 @@ Jacobian :math:`\partial r/\partial u`:
 
 The phase column is exact in both: :math:`\partial r/\partial\varphi = g_c \dot y^{model}/(\omega\sigma)`
 with the time derivative from the DAE's algebraic equations
-(:mod:`~xh_dae.estimation.simulate`), computed only at the points where a Jacobian is taken
-(the rates cost as much as a third of a simulation, and residual evaluations do not need them);
-a bias column is :math:`1/\sigma_c`, a gain column :math:`y^{model}_c/\sigma_c`.
+(:mod:`~xh_dae.estimation.simulate`), computed with every residual evaluation except at the
+forward-difference points (the rates cost up to a third of a simulation); a bias column is :math:`1/\sigma_c`, a gain column :math:`y^{model}_c/\sigma_c`.
 """
 
 from __future__ import annotations
@@ -245,13 +244,13 @@ class Problem:
     def evaluate(self, u, rates: bool | None = None) -> Evaluation:
         """Residual at ``u`` (cached); a failed simulation gives :data:`FAILED_RESIDUAL`.
 
-        ``rates``: also the model's time derivatives (the phase column); by default they are
-        computed only where a Jacobian needs them (:meth:`jacobian`), since they cost up to a third
-        of a simulation.
+        ``rates``: also the model's time derivatives (the phase column); default when the phase
+        is fitted. The forward-difference points do without (they cost up to a third of a
+        simulation); :meth:`jacobian` computes them at its point if they are missing.
         """
         u = np.asarray(u, dtype=float).copy()
         key = u.tobytes()
-        rates = bool(rates)
+        rates = self.pvec.has_phase if rates is None else bool(rates)
         if key in self._cache and (not rates or self._cache[key].rates is not None or not self._cache[key].ok):
             self._cache.move_to_end(key)
             return self._cache[key]
