@@ -100,7 +100,13 @@ def test_recovery_from_far_initial_guess(recovered):
 
 def test_result_reports_everything_the_issue_asks(recovered):
     d = json.loads(json.dumps(recovered.to_dict()))  # JSON-serialisable
-    assert set(d["estimates"]) == {"subsidence", "reciprocating_mass", "rod_bending_stiffness"}
+    targets = {"subsidence", "reciprocating_mass", "rod_bending_stiffness"}
+    # the default nuisance parameters beside the targets: contact, and a sensor bias and gain per channel
+    nuisance = {"restitution", "guide_clearance"} | {f"{k}:{c}" for k in ("bias", "gain")
+                                                     for c in ("a_y3 [m/s^2]", "a3 [m/s^2]")}
+    assert set(d["estimates"]) == targets | nuisance
+    assert {k for k, e in d["estimates"].items() if e["kind"] != "nuisance"} == targets | {"restitution",
+                                                                                          "guide_clearance"}
     for e in d["estimates"].values():
         assert {"value", "stderr", "ci95"} <= set(e) and len(e["ci95"]) == 2
     assert d["derived"]["rod_youngs_modulus"]["value"] == pytest.approx(
@@ -109,7 +115,7 @@ def test_result_reports_everything_the_issue_asks(recovered):
     np.testing.assert_allclose(np.diag(corr), 1.0)
     np.testing.assert_allclose(corr, corr.T, atol=1e-12)
     ident = d["identifiability"]
-    assert len(ident["singular_values"]) == 3 and ident["messages"]
+    assert len(ident["singular_values"]) == len(targets | nuisance) and ident["messages"]
     assert d["cost_decreased"] and d["evaluations"]["simulations"] > 0 and "wall_time_s" in d
     assert set(d["residual_rms_m_s2"]) == {"a_y3 [m/s^2]", "a3 [m/s^2]"}
     text = str(recovered)
@@ -118,15 +124,18 @@ def test_result_reports_everything_the_issue_asks(recovered):
 
 def test_fitted_channels_match_a_fresh_simulation(recovered, params):
     """Guards against a bookkeeping error in the folding of samples onto one revolution."""
-    v = {k: recovered.value(k) for k in ("subsidence", "reciprocating_mass", "rod_bending_stiffness")}
+    v = {k: recovered.value(k) for k in ("subsidence", "reciprocating_mass", "rod_bending_stiffness",
+                                         "restitution", "guide_clearance")}
     pset = params.updated(subsidence=v["subsidence"], reciprocating_mass=v["reciprocating_mass"],
-                          rod_youngs_modulus=v["rod_bending_stiffness"] / INERTIA)
+                          rod_youngs_modulus=v["rod_bending_stiffness"] / INERTIA,
+                          restitution=v["restitution"], guide_clearance=v["guide_clearance"])
     theta = recovered.angles_rad
     t = np.mod(theta, 2 * math.pi) / (2 * math.pi / PERIOD)
     order = np.argsort(t)
     warm = recovered.settings["periodicity"]["warmup_revolutions"]
     out = Simulator(params, warmup=warm).simulate(pset, t[order], ["a_y3 [m/s^2]"]).channels["a_y3 [m/s^2]"]
-    np.testing.assert_allclose(recovered.fitted["a_y3 [m/s^2]"][order], out, atol=1e-9)
+    gain, bias = recovered.value("gain:a_y3 [m/s^2]"), recovered.value("bias:a_y3 [m/s^2]")
+    np.testing.assert_allclose(recovered.fitted["a_y3 [m/s^2]"][order], gain * out + bias, atol=1e-9)
 
 
 # ---------------------------------------------------------------------- identifiability

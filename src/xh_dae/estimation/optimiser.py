@@ -11,8 +11,8 @@ than ``"linear"`` (``soft_l1``, ``huber``, ``cauchy``, ``arctan``) downweights o
 Multistart. The starting points come from :class:`~xh_dae.estimation.initialise.Initialiser`
 (seeded scan of the smoothed cost): the best candidate is continued and fitted; if the fitted
 reduced :math:`\chi^2` exceeds ``accept_chi2`` (the fit explains the data worse than the noise
-would allow, i.e. a local minimum), the next candidate is tried (``max_starts``). If none is
-accepted, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
+would allow: a local minimum, or model error), the next candidate is tried (``max_starts``). If none
+is accepted and no two starts ended in the same minimum, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
 points join the first pass's, profiled valley scans, finer bins, three smoothing widths)
 supplies up to ``max_starts_thorough`` more; the best fit is kept. Easy
 cases thus cost one fast pass, hard ones (light crosshead, estimates near a bound) more.
@@ -45,11 +45,17 @@ lengthened and the fit repeated from the optimum (up to ``max_warmup`` revolutio
 
 Convergence: scipy's ``status > 0`` (``ftol``, ``xtol`` or ``gtol`` met) within
 ``max_evaluations``; the defaults ``xtol = ftol = 1e-6`` resolve ``u`` to well below the
-standard errors at 1 % noise. A fit also has to explain the data: with a reduced χ² above
-``chi2_max`` (1.10; with a robust loss the mean robust residual variance) it is *not converged*
-and the message says why. At the truth the reduced χ² was 0.75–1.02 over the recovery study's
-fits, and the wrong basins left 1.18–23.6 (truth 18 at 10 %, truth 17 at 1 and 5 % noise,
-reports/estimation/summary.md); a wrong basin with χ² 0.970 (truth 14 at 5 %) is not caught.
+standard errors at 1 % noise. A fit *explains the data* when its reduced χ² is at most
+``chi2_max`` (1.10). On a real record it never does (the model is not the machine), so a larger
+χ² is a model-adequacy warning, not a failure, when the minimum is *confirmed*: two starts from
+distinct points ended in it (:func:`confirmations`; the thorough pass is then skipped, since more
+starts cannot lower a misfit that is model error) and the scan along the rod-preload valley
+(:meth:`Optimiser._valley`) found nothing lower. An unconfirmed fit above ``chi2_max`` may sit in a
+wrong basin and is *not converged* (exit 1).
+
+Continuation: every start is first fitted on the residual band-limited to ``continuation``
+(300 Hz, :meth:`~xh_dae.estimation.problem.Problem.set_lowpass`), where the bounce details that
+make the landscape rough in the contact parameters are filtered out, then on the full residual.
 
 Restarts (``ci = "profile"``): when the profile finds a re-fitted point whose Σ r̃² (the sum of
 squares scaled by the fit's residual variances, :mod:`~xh_dae.estimation.profile`) is lower than
@@ -73,11 +79,12 @@ warm-up to 3 revolutions, and the rejected profile) and 210 for the new profile,
 29 s → 80 s (reports/estimation/discussion.md); it triggered in no other fit of the 60. A fit
 with reduced χ² above ``chi2_max`` gets no profile and hence no restart.
 
-Intervals: ``ci = "linear"`` (default) reports the linearised 95 % intervals of
-:mod:`~xh_dae.estimation.result`; ``ci = "profile"`` the profile-likelihood intervals of the
-physical parameters of a converged least-squares fit (:mod:`~xh_dae.estimation.profile`,
-``profile`` its options), falling back to the linearised interval, with the reason in
-``ci95_note``, where the profile cannot be trusted.
+Intervals: ``ci = "sandwich"`` (default) reports 95 % intervals from the Newey–West covariance of
+:mod:`~xh_dae.estimation.result` (``hac_lag_deg`` of crank angle), per parameter the wider of it
+and the linearised one; ``ci = "linear"`` the linearised intervals; ``ci = "profile"`` the
+profile-likelihood intervals of the target parameters of a converged least-squares fit
+(:mod:`~xh_dae.estimation.profile`, ``profile`` its options), falling back to the linearised
+interval, with the reason in ``ci95_note``, where the profile cannot be trusted.
 """
 
 from __future__ import annotations
@@ -319,7 +326,8 @@ class Optimiser:
             valley = {"done": False}
             if 2 * problem.full_cost(res.x) / dof > self.options.accept_chi2:
                 res, valley = self._valley(problem, res)
-                confirmed = confirmed and not valley.get("moved", False) or valley.get("moved_and_held", False)
+                if valley.get("moved"):  # a new minimum: confirmed only if its own valley holds nothing lower
+                    confirmed = valley.get("moved_and_held", False)
             result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)
             result.settings["valley"] = valley
             restarts = []
@@ -550,8 +558,9 @@ class Optimiser:
         message = str(res.message)
         if optimiser_converged and not explains and confirmed:
             message += (f"; model-adequacy warning: reduced chi^2 {chi2_stat:.3g} > {self.options.chi2_max:g}, "
-                        "the model does not explain the data to the noise level, but two starts ended in the "
-                        "same minimum: the estimate stands, its intervals include the model error")
+                        "the model does not explain the data to the noise level, but the minimum is confirmed "
+                        "(two starts ended in it, and the rod-preload valley holds none lower): the estimate "
+                        "stands, its intervals include the model error")
         elif optimiser_converged and not explains:
             message += (f"; but the model does not explain the data: reduced chi^2 {chi2_stat:.3g} > "
                         f"{self.options.chi2_max:g} and no second start confirmed the minimum (a wrong "

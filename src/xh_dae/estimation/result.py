@@ -43,8 +43,9 @@ threshold (:mod:`~xh_dae.estimation.profile`); each estimate says which method g
 Identifiability. The Jacobian's columns are scaled to unit length (so the diagnosis does not
 depend on units) and decomposed, :math:`\tilde J_s = U \Sigma V^\mathsf{T}`; the right singular
 vector of the smallest singular value is the parameter combination the data constrain least.
-The fit is declared *unidentifiable* (exit code 1) when a 95 % interval is wider than the
-parameter's bounds, or the scaled Jacobian is numerically rank deficient
+The fit is declared *unidentifiable* (exit code 1) when a target parameter's 95 % interval is
+wider than its bounds (a contact nuisance parameter's is only reported), or the scaled Jacobian
+is numerically rank deficient
 (:math:`\sigma_{min}/\sigma_{max} <` :data:`RANK_TOL`); correlations with
 :math:`|\rho| >` :data:`CORRELATION_LIMIT` and estimates at a bound are reported as warnings.
 """
