@@ -8,7 +8,8 @@ the default rod); the 10 % tolerance on d is issue 9's target per case.
 Exit-code semantics (issue 9 §5): holding the contact at the wrong restitution
 (``--contact fixed``) leaves a misfit no parameter can remove (reduced χ² ≫ 1.1); when two
 starts end in the same minimum that is a model-adequacy warning and exit 0; a single fit with
-no second start to confirm its minimum (``--no-init``) cannot be told from a wrong basin: exit 1.
+no second start and no valley scan to confirm its minimum (``--no-init --fit subsidence``)
+cannot be told from a wrong basin: exit 1.
 """
 
 from __future__ import annotations
@@ -63,7 +64,9 @@ def test_model_error_confirmed_by_two_starts_exits_0_with_an_adequacy_warning(re
 
 
 def test_unconfirmed_misfit_is_not_trusted_exit_1(record, tmp_path, capsys):
-    code = fit_main([str(record), "--contact", "fixed", "--no-init", "--out", str(tmp_path / "f"), "--json"])
+    # d alone (no rod-preload valley to scan) from one start: nothing can confirm the minimum
+    code = fit_main([str(record), "--contact", "fixed", "--no-init", "--fit", "subsidence",
+                     "--out", str(tmp_path / "f"), "--json"])
     summary = json.loads(capsys.readouterr().out)
     assert not summary["minimum_confirmed"] and not summary["explains_data"]
     assert code == 1 and summary["exit_code"] == 1
