@@ -100,14 +100,18 @@ def covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], loss: str = "l
             v = float(1.4826 * np.median(np.abs(r[b] - np.median(r[b])))) ** 2
         s2.append(v)
         Jt[b] /= math.sqrt(v) if v > 0 else 1.0
-    A = Jt.T @ Jt
+    return _inverse(Jt.T @ Jt), s2
+
+
+def _inverse(A: np.ndarray) -> np.ndarray:
+    """``A⁻¹``, or the pseudo-inverse when ``A`` is singular (a rank-deficient Jacobian)."""
     try:
-        cov = np.linalg.inv(A)
-        if not np.all(np.isfinite(cov)):
+        inv = np.linalg.inv(A)
+        if not np.all(np.isfinite(inv)):
             raise np.linalg.LinAlgError
     except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(A)
-    return cov, s2
+        inv = np.linalg.pinv(A)
+    return inv
 
 
 def sandwich_covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], lag: int) -> np.ndarray:
@@ -121,13 +125,7 @@ def sandwich_covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], lag: 
     for lg in range(1, min(int(lag), scores.shape[0] - 1) + 1):
         g = scores[lg:].T @ scores[:-lg]
         M += (1.0 - lg / (lag + 1.0)) * (g + g.T)
-    B = J.T @ J
-    try:
-        Binv = np.linalg.inv(B)
-        if not np.all(np.isfinite(Binv)):
-            raise np.linalg.LinAlgError
-    except np.linalg.LinAlgError:
-        Binv = np.linalg.pinv(B)
+    Binv = _inverse(J.T @ J)
     return Binv @ M @ Binv * (n / max(n - p, 1))
 
 
