@@ -143,7 +143,6 @@ class OptimiserOptions:
     chi2_max: float = 1.10
     max_restarts: int = 2
     continuation: tuple = (300.0,)
-    fit_band_hz: float | None = None
     continuation_evaluations: int = 15
     valley_points: int = 15
     valley_starts: int = 2
@@ -186,7 +185,7 @@ class OptimiserOptions:
                                              "max_evaluations", "xtol", "ftol", "gtol", "accept_chi2",
                                              "max_starts", "max_starts_thorough", "periodic_tol",
                                              "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci",
-                                             "valley_points", "valley_starts", "continuation", "fit_band_hz",
+                                             "valley_points", "valley_starts", "continuation",
                                              "continuation_evaluations",
                                              "hac_lag_deg")}
         d["profile"] = dict(self.profile.__dict__)
@@ -205,9 +204,6 @@ DISTINCT_START_U = 1e-3
 
 def _interval(it, u: float, half: float) -> tuple[float, float]:
     """``u ± half`` in physical units (through the parameter's transformation)."""
-    if it.bounded:
-        a, b = it._T(it.lower), it._T(it.upper)
-        return float(it._Tinv(a + (u - half) * (b - a))), float(it._Tinv(a + (u + half) * (b - a)))
     return it.from_u(u - half), it.from_u(u + half)
 
 
@@ -268,8 +264,6 @@ class Optimiser:
         wall = time.perf_counter()
         pvec = problem.pvec
         u_init = pvec.u0()
-        problem.fit_band_hz = self.options.fit_band_hz
-        problem.set_lowpass(None)
         initial_cost = problem.full_cost(u_init)
         dof = max(problem.n_residuals - len(pvec), 1)
         init_report = None

@@ -169,19 +169,12 @@ class Problem:
         self._runner = None
         self.lowpass_hz: float | None = None
         self._sos = None
-        #: the band the estimates are fitted in (None: the full band); set_lowpass(None) returns to it
-        self.fit_band_hz: float | None = None
 
     # ------------------------------------------------------------------ basics
     def set_lowpass(self, cutoff_hz: float | None) -> None:
-        """Band-limit the residual to ``cutoff_hz`` (None: the fit's band :attr:`fit_band_hz`; module doc).
-
-        Clears the cache.
-        """
+        """Band-limit the residual to ``cutoff_hz`` (None: the full band; module doc); clears the cache."""
         from scipy.signal import butter
 
-        if cutoff_hz is None:
-            cutoff_hz = self.fit_band_hz
         nyquist = 0.5 * self.data.sample_rate
         if cutoff_hz is not None and not 0 < cutoff_hz:
             raise ValueError(f"cutoff {cutoff_hz} Hz must be > 0")
