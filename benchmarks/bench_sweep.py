@@ -39,7 +39,7 @@ import numpy as np
 
 from xh_dae import load_parameter_set
 from xh_dae.parallel import PointRunner
-from xh_dae.reports.sensitivity import compute_sensitivity, point_function
+from xh_dae.analysis.sensitivity import compute_sensitivity, point_function
 
 DAE_OPTIONS = {"guide": "bilateral", "rod_modes": 4, "points_per_rev": 90}
 

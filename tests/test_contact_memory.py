@@ -9,7 +9,7 @@ compared with the memory state once the contact is under way. Target (issue 9): 
 import numpy as np
 import pytest
 
-from xh_dae.analysis.contact_events import crossings
+from xh_dae.numerics.crossings import hermite_zeros
 from xh_dae.models.dynamic import DynamicModel
 
 
@@ -25,7 +25,7 @@ def test_memory_is_the_approach_speed_at_contact_start(default_params, overrides
     n_checked = 0
     for name, (delta, delta_dot) in guides.items():
         memory = sol.aux[:, sol.state_names.index(f"v_mem_{name}")]
-        times, rising = crossings(sol.t, delta, delta_dot)
+        times, rising, _ = hermite_zeros(sol.t, delta, delta_dot)
         for t0 in times[rising]:
             approach = np.interp(t0, sol.t, delta_dot)
             k = np.searchsorted(sol.t, t0) + 2  # two output points into the contact

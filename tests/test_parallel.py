@@ -17,7 +17,9 @@ import pytest
 
 from xh_dae import load_parameter_set
 from xh_dae.parallel import PointResult, PointRunner, call_point, default_workers, run_points
-from xh_dae.reports.sensitivity import compute_sensitivity, quasi_static_point, sensitivity_table
+from xh_dae.analysis.sensitivity import compute_sensitivity
+from xh_dae.analysis.sensitivity.quasi_static_point import quasi_static_point
+from xh_dae.reports.sensitivity import sensitivity_table
 
 # worker processes cannot import this test module: ship its functions by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])

@@ -43,7 +43,8 @@ from xh_dae.analysis.branches import (
 from xh_dae.cli.report import main
 from xh_dae.physics.forces import guide_normal_force
 from xh_dae.physics.rodload import rod_load_reversal, rod_load_sweep
-from xh_dae.reports.sensitivity import compute_sensitivity, parse_range
+from xh_dae.analysis.sensitivity import compute_sensitivity
+from xh_dae.cli.sensitivity_options import parse_range
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: C/D merge of the default set [m]: reports/paper/summary.json, jump_count_changes[0].subsidence_m

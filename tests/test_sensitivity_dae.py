@@ -1,4 +1,4 @@
-"""``xh-report sensitivity --model dae``: the DAE point model (:mod:`xh_dae.reports.sensitivity_dae`).
+"""``xh-report sensitivity --model dae``: the DAE point model (:mod:`xh_dae.analysis.sensitivity.dae_point`).
 
 References and where they come from:
 
@@ -35,12 +35,9 @@ from xh_dae import jump_angles, load_parameter_set
 from xh_dae.cli.report import main
 from xh_dae.errors import SolverError, UsageError
 from xh_dae.parallel import PointRunner
-from xh_dae.reports import sensitivity_dae as sdae
-from xh_dae.reports.sensitivity import (
-    compute_sensitivity,
-    point_function,
-    sensitivity_table,
-)
+from xh_dae.analysis.sensitivity import compute_sensitivity, point_function
+from xh_dae.analysis.sensitivity import dae_events, dae_point, dae_run
+from xh_dae.reports.sensitivity import sensitivity_table
 
 # worker processes cannot import this test module: ship its functions by value
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -60,10 +57,10 @@ def cache_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("xh-cache-dae")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("XH_DAE_CACHE_DIR", str(d))
-        for cached in (compressor_dae._built, sdae._sensitivity_dae, sdae.output_rate_function):
+        for cached in (compressor_dae._built, dae_run._sensitivity_dae, dae_run.output_rate_function):
             cached.cache_clear()  # objects built earlier hold code loaded from another cache
         yield d
-        for cached in (compressor_dae._built, sdae._sensitivity_dae, sdae.output_rate_function):
+        for cached in (compressor_dae._built, dae_run._sensitivity_dae, dae_run.output_rate_function):
             cached.cache_clear()
 
 
@@ -135,7 +132,7 @@ def test_static_rod_bilateral_dae_is_the_quasi_static_model(params):
     """rod_modes = 0, bilateral: θ_j and dθ_j/dk (subsidence, and speed with its ω-dependence) as the paper's model."""
     for param, value, scale, ad_rtol in (("subsidence", 1e-4, 5e-4, 1e-5), ("speed_rpm", 400.0, 744.0, 2e-4)):
         p = params.updated({param: value})
-        r = sdae.dae_point(p, param, scale, guide="bilateral", rod_modes=0, points_per_rev=360)
+        r = dae_point.dae_point(p, param, scale, guide="bilateral", rod_modes=0, points_per_rev=360)
         q = jump_angles(p, [value], param, xtol=1e-14)
         o = np.argsort(np.mod(q.theta, 2 * math.pi))
         np.testing.assert_allclose(r["theta"], np.mod(q.theta[o], 2 * math.pi), atol=1e-7)
@@ -150,7 +147,7 @@ def test_jumps_that_do_not_depend_on_k_are_compared_against_the_fd_resolution(ca
     d = compute_sensitivity(params, "discharge_pressure", [2.9e5, 3.1e5], model="dae", workers=0,
                             model_options={**BILATERAL, "rod_modes": 0})
     h = d.fd_step
-    np.testing.assert_allclose(d.rel_floor, sdae.ANGLE_NOISE_RAD / (2 * h) / TARGET)
+    np.testing.assert_allclose(d.rel_floor, dae_point.ANGLE_NOISE_RAD / (2 * h) / TARGET)
     independent = np.abs(d.jumps.dtheta_dk) < 1e-15
     assert independent.sum() == 4 and np.all(np.abs(d.fd[independent]) < TARGET * d.rel_floor[independent])
     assert np.all(d.rel[~d.near_switch] <= TARGET)
@@ -182,7 +179,7 @@ def test_two_workers_give_the_serial_results_and_load_the_compiled_code(sweep, c
 def _dae_point_with_step_budget(params, bad: float, **kw):
     """The DAE point, with an IDAS step budget far too small at subsidence == bad (a real solver failure)."""
     extra = {"max_num_steps": 20} if params["subsidence"] == bad else {}
-    return sdae.dae_point(params, **kw, **extra)
+    return dae_point.dae_point(params, **kw, **extra)
 
 
 def test_failed_dae_point_is_recorded_while_the_rest_completes(client, params):
@@ -204,19 +201,19 @@ def test_failed_dae_point_is_recorded_while_the_rest_completes(client, params):
 
 # ---------------------------------------------------------------------------- contact guide
 def test_contact_guide_liftoff_ad_matches_fd(cache_dir, params):
-    if not sdae.contact_law_is_sensitivity_safe(params["contact_exponent"]):
+    if not dae_run.contact_law_is_sensitivity_safe(params["contact_exponent"]):
         with pytest.raises(SolverError, match="contact-guide sensitivities are unavailable"):
-            sdae.dae_point(params, "subsidence", 5e-4, guide="contact", rod_modes=0, points_per_rev=180)
+            dae_point.dae_point(params, "subsidence", 5e-4, guide="contact", rod_modes=0, points_per_rev=180)
         pytest.skip("contact-guide sensitivities need a contact law whose second derivative is finite out of "
                     "contact (xh_dae.physics.contact.contact_force: fmax(δ, 0)^n gives 0·∞ = NaN)")
-    r = sdae.dae_point(params, "subsidence", 5e-4, guide="contact", rod_modes=0, points_per_rev=180)
+    r = dae_point.dae_point(params, "subsidence", 5e-4, guide="contact", rod_modes=0, points_per_rev=180)
     assert r["theta"].size == 4 and r["info"]["impacts_per_revolution"] >= 4
     rel = np.abs(r["dtheta_dk"] - r["dtheta_dk_fd"]) / np.abs(r["dtheta_dk"])
     assert np.all(rel[~r["near_switch"]] <= TARGET)
 
 
 def test_contact_guide_counts_liftoffs_without_sensitivities(cache_dir, params):
-    r = sdae.dae_point(params, "subsidence", 5e-4, fd=False, guide="contact", rod_modes=0, points_per_rev=180)
+    r = dae_point.dae_point(params, "subsidence", 5e-4, fd=False, guide="contact", rod_modes=0, points_per_rev=180)
     # lift-offs lie a little before the quasi-static jump angles (80.9, 178.7, 321.2, 350.3 deg: issue 2)
     assert r["direction"].tolist() == [-1, 1, -1, 1]
     assert np.all(np.abs(np.degrees(r["theta"]) - [80.9, 178.7, 321.2, 350.3]) < 12.0)
@@ -274,5 +271,5 @@ def test_bad_dae_options_are_usage_errors(params, options, message):
 
 
 def test_event_signature_ignores_where_the_revolution_starts():
-    assert sdae.event_signature(["U-", "L+", "L-", "U+"]) == sdae.event_signature(["L+", "L-", "U+", "U-"])
-    assert sdae.event_signature([]) == ""
+    assert dae_events.event_signature(["U-", "L+", "L-", "U+"]) == dae_events.event_signature(["L+", "L-", "U+", "U-"])
+    assert dae_events.event_signature([]) == ""

@@ -3,8 +3,9 @@
 From the crosshead height y3(t) and velocity ẏ3(t) on the output grid, the penetration of each
 guide, δ(t), and its rate are known at every output time. A contact *starts* where δ rises
 through zero (an impact) and *ends* where it falls through zero. Each crossing is located inside
-its grid interval as the root of the cubic Hermite interpolant of (δ, δ̇) at the interval's ends
-(fourth-order accurate), by the same bracketing root finder as the jump angles.
+its grid interval as a zero of the cubic Hermite interpolant of (δ, δ̇) at the interval's ends
+(fourth-order accurate; :func:`xh_dae.numerics.crossings.hermite_zeros`, which also finds a
+contact shorter than one output step).
 
 A *jump* is a transfer from one guide to the other: the **lift-off** is the last contact end on
 the guide being left before the first contact start on the other guide, and that contact start
@@ -20,40 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .roots import refine_brackets
-
-
-def _hermite(t0, t1, f0, f1, d0, d1, tau):
-    h = t1 - t0
-    s = (tau - t0) / h
-    h00 = (1 + 2 * s) * (1 - s) ** 2
-    h10 = s * (1 - s) ** 2
-    h01 = s * s * (3 - 2 * s)
-    h11 = s * s * (s - 1)
-    return h00 * f0 + h10 * h * d0 + h01 * f1 + h11 * h * d1
-
-
-def crossings(t, f, fdot):
-    """Times where ``f`` crosses zero, refined on the cubic Hermite interpolant of (f, ḟ).
-
-    Returns
-    -------
-    times, rising : ndarray
-        Crossing times and True where ``f`` goes from negative to positive.
-    """
-    t, f, fdot = (np.asarray(a, dtype=float) for a in (t, f, fdot))
-    pos = f > 0
-    i = np.nonzero(pos[:-1] != pos[1:])[0]
-    if i.size == 0:
-        return np.zeros(0), np.zeros(0, dtype=bool)
-    t0, t1, f0, f1, d0, d1 = t[i], t[i + 1], f[i], f[i + 1], fdot[i], fdot[i + 1]
-
-    def fun(x, k):
-        return _hermite(t0[k], t1[k], f0[k], f1[k], d0[k], d1[k], x)
-
-    # the Hermite cubic matches f at both ends, so the sign change brackets a root of it
-    root, _ = refine_brackets(fun, t0, t1, f0, f1, xtol=1e-13 * max(1.0, float(np.max(np.abs(t)))))
-    return root, pos[i + 1]
+from ..numerics.crossings import hermite_zeros
 
 
 @dataclass
@@ -110,7 +78,7 @@ def contact_events(t, y3, vy3, lower_surface: float, upper_surface: float) -> Co
     y3, vy3 = np.asarray(y3, dtype=float), np.asarray(vy3, dtype=float)
     events = []  # (time, guide, +1 start / -1 end)
     for guide, pen, rate in (("lower", lower_surface - y3, -vy3), ("upper", y3 - upper_surface, vy3)):
-        tc, rising = crossings(t, pen, rate)
+        tc, rising, _ = hermite_zeros(t, pen, rate)
         events += [(float(x), guide, 1 if r else -1) for x, r in zip(tc, rising)]
     events.sort()
     starts = [(x, g) for x, g, k in events if k > 0]
@@ -139,39 +107,3 @@ def contact_events(t, y3, vy3, lower_surface: float, upper_surface: float) -> Co
 def to_crank_angle_deg(times, omega: float, theta0: float = 0.0) -> np.ndarray:
     """Crank angle [deg] in [0, 360) of times [s] at constant speed ``omega``."""
     return np.degrees(np.mod(theta0 + omega * np.asarray(times, dtype=float), 2 * math.pi))
-
-
-def sign_changes(t, f):
-    """Zero crossings of a sampled smooth signal, refined on its local cubic interpolant.
-
-    Each crossing between samples i and i+1 is the root of the cubic through samples
-    i−1..i+2 (fourth-order accurate for a smooth signal), found by the bracketing root finder.
-
-    Returns
-    -------
-    times, falling : ndarray
-        Crossing times and True where ``f`` goes from positive to negative.
-    """
-    t, f = np.asarray(t, dtype=float), np.asarray(f, dtype=float)
-    pos = f >= 0
-    i = np.nonzero(pos[:-1] != pos[1:])[0]
-    if i.size == 0:
-        return np.zeros(0), np.zeros(0, dtype=bool)
-    lo = np.clip(i - 1, 0, max(t.size - 4, 0))
-    idx = lo[:, None] + np.arange(min(4, t.size))[None, :]
-    tt, ff = t[idx], f[idx]
-
-    def fun(x, k):
-        # Lagrange form of the cubic through (tt[k], ff[k])
-        out = np.zeros_like(x)
-        for a in range(tt.shape[1]):
-            w = np.ones_like(x)
-            for b in range(tt.shape[1]):
-                if a != b:
-                    w *= (x - tt[k, b]) / (tt[k, a] - tt[k, b])
-            out += ff[k, a] * w
-        return out
-
-    root, _ = refine_brackets(fun, t[i], t[i + 1], f[i], f[i + 1],
-                              xtol=1e-13 * max(1.0, float(np.max(np.abs(t)))))
-    return root, pos[i]

@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from ..physics.forces import guide_normal_force
-from .roots import refine_brackets
+from ..numerics.roots import refine_brackets
 
 log = logging.getLogger(__name__)
 

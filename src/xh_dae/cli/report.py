@@ -109,8 +109,9 @@ def _run_paper(args) -> int:
 
 @subcommand
 def _add_sensitivity(sub, shared) -> None:
-    from ..reports import sensitivity_dae as sd
-    from ..reports.sensitivity import DEFAULT_N, DEFAULT_N2, MODELS
+    from ..analysis.sensitivity import dae_point as sd
+    from ..analysis.sensitivity import ranges as sens_ranges
+    from ..analysis.sensitivity import registry as sens_registry
 
     p = sub.add_parser(
         "sensitivity", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -130,9 +131,9 @@ def _add_sensitivity(sub, shared) -> None:
     p.add_argument("--param", default="subsidence", metavar="NAME",
                    help="numeric parameter to sweep (default subsidence)")
     p.add_argument("--range", dest="sweep_range", default=None, metavar="LO:HI:N",
-                   help=f"sweep values [SI] (default: 0:5e-4:{DEFAULT_N} for subsidence, else ±50%% of the "
-                        f"nominal value with {DEFAULT_N} points, narrowed to stay valid)")
-    p.add_argument("--model", choices=MODELS, default="quasi-static",
+                   help=f"sweep values [SI] (default: 0:5e-4:{sens_ranges.DEFAULT_N} for subsidence, else ±50%% of "
+                        f"the nominal value with {sens_ranges.DEFAULT_N} points, narrowed to stay valid)")
+    p.add_argument("--model", choices=sens_registry.MODELS, default="quasi-static",
                    help="model (default quasi-static; dae: the CasADi/IDAS DAE with a Rayleigh-Ritz rod, "
                         "derivatives by IDAS forward sensitivities)")
     g = p.add_argument_group("DAE model (--model dae)")
@@ -148,7 +149,8 @@ def _add_sensitivity(sub, shared) -> None:
                    help=f"output points on the analysed revolution (default {sd.DEFAULT_POINTS_PER_REV})")
     p.add_argument("--param2", default=None, metavar="NAME", help="second parameter of a 2-D map")
     p.add_argument("--range2", default=None, metavar="LO:HI:N",
-                   help=f"values of --param2 [SI] (default ±50%% of its nominal value, {DEFAULT_N2} points)")
+                   help=f"values of --param2 [SI] (default ±50%% of its nominal value, {sens_ranges.DEFAULT_N2} "
+                        "points)")
     p.add_argument("--branch", default=None, metavar="LETTER",
                    help="branch whose angle the 2-D map shows (default A)")
     p.add_argument("--name-at", choices=("nominal", "first"), default="nominal",
@@ -169,42 +171,13 @@ def _add_sensitivity(sub, shared) -> None:
 def _run_sensitivity(args) -> int:
     import math
 
+    from ..analysis.sensitivity import compute_sensitivity
     from ..io import prepare_output_dir
     from ..progress import ProgressBar
-    from ..reports.sensitivity import (
-        DEFAULT_N2,
-        build_sensitivity_report,
-        check_param,
-        compute_sensitivity,
-        parse_range,
-        point_function,
-    )
+    from ..reports.sensitivity import build_sensitivity_report
+    from .sensitivity_options import CLI_NAMES, check_sensitivity_options
 
-    if not 30 <= args.dpi <= 400:
-        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 110)")
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers {args.workers} must be >= 0", "0 or 1 runs serially; N starts N processes")
-    if args.range2 is not None and args.param2 is None:
-        raise UsageError("--range2 needs --param2", "for example --param2 speed_rpm --range2 300:700:41")
-    if args.branch is not None and args.param2 is None:
-        raise UsageError("--branch selects the branch of the 2-D map and needs --param2",
-                         "add --param2 NAME (and --range2 LO:HI:N)")
-    if args.model != "quasi-static":
-        point_function(args.model, args.param, 1.0)  # an unavailable model exits 2
-    dae_opts = {k: v for k, v in (("guide", args.guide), ("rod_modes", args.rod_modes), ("cycles", args.cycles),
-                                  ("points_per_rev", args.points_per_rev)) if v is not None}
-    if dae_opts and args.model != "dae":
-        given = ", ".join("--" + k.replace("_", "-") for k in dae_opts)
-        raise UsageError(f"{given}: options of the DAE model", "add --model dae")
-    if args.model == "dae":
-        from ..reports.sensitivity_dae import check_options
-
-        check_options(**dae_opts)
-    check_param(args.param)
-    if args.param2 is not None:
-        check_param(args.param2, "--param2")
-    sweep = parse_range(args.sweep_range) if args.sweep_range is not None else None
-    sweep2 = parse_range(args.range2, "--range2", DEFAULT_N2) if args.range2 is not None else None
+    opts = check_sensitivity_options(args)
     params = common.resolve_parameters(args)
     if args.out is not None and Path(args.out).exists():
         prepare_output_dir(args.out, force=args.force)  # fail fast on a file or a non-empty directory
@@ -212,11 +185,11 @@ def _run_sensitivity(args) -> int:
     with ProgressBar("sensitivity points", 1) as bar:
         try:
             data = compute_sensitivity(
-                params, args.param, None if sweep is None else sweep.values, model=args.model,
+                params, args.param, None if opts.sweep is None else opts.sweep.values, model=args.model,
                 per_point=args.per_point, workers=args.workers, scheduler=args.scheduler, progress=bar,
-                param2=args.param2, values2=None if sweep2 is None else sweep2.values, branch=args.branch or "A",
-                name_at=args.name_at, range_text="" if sweep is None else f"--range {args.sweep_range}",
-                model_options=dae_opts if args.model == "dae" else None)
+                param2=args.param2, values2=None if opts.sweep2 is None else opts.sweep2.values,
+                branch=args.branch or "A", name_at=args.name_at, range_text=opts.range_text,
+                model_options=opts.model_options, names=CLI_NAMES)
         except ConnectionError as e:
             raise UsageError(str(e), "check --scheduler ADDRESS (tcp://host:port), or leave it out") from None
     command = " ".join(["xh-report", *(sys.argv[1:] if args.argv is None else args.argv)])

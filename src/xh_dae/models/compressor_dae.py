@@ -223,6 +223,15 @@ def _built(structure: Structure) -> MechanismDAE:
     return build_mechanism(structure).build()
 
 
+def structure_dae(structure: Structure) -> MechanismDAE:
+    """The built DAE of a model structure (cached in the process; code cached on disk).
+
+    For code that holds a :class:`Structure` rather than a parameter set (the sensitivity sweep
+    builds its sensitivity DAE and output-rate Functions on it).
+    """
+    return _built(structure)
+
+
 def compressor_dae(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False) -> MechanismDAE:
     """The built DAE for ``params``' structure (cached in the process; code cached on disk)."""
     return _built(structure_of(params, guide, rod_modes, energy))

@@ -19,8 +19,9 @@ import numpy as np
 import pandas as pd
 
 from .. import columns as C
-from ..analysis.contact_events import contact_events, sign_changes, to_crank_angle_deg
+from ..analysis.contact_events import contact_events, to_crank_angle_deg
 from ..errors import UsageError
+from ..numerics.crossings import sign_changes
 from ..physics.kinematics import crank_speed
 from ..solvers import MechanismSolution
 from .compressor_dae import compressor_dae, parameter_values, quasi_static_start, structure_of

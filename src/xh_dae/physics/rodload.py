@@ -28,7 +28,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..analysis.roots import refine_brackets
+from ..numerics.crossings import sign_changes
+from ..numerics.roots import refine_brackets
 from .forces import quasi_static_forces
 
 #: API 618 5th edition minimums (§6.6.3): reversal duration and relative reverse peak
@@ -188,10 +189,8 @@ def rod_load_reversal_sampled(theta, fx) -> RodLoadReversal:
     Notes
     -----
     Sign changes are refined on the cubic through the four nearest samples
-    (:func:`xh_dae.analysis.contact_events.sign_changes`); the peaks are the largest samples.
+    (:func:`xh_dae.numerics.crossings.sign_changes`); the peaks are the largest samples.
     """
-    from ..analysis.contact_events import sign_changes
-
     theta, fx = np.asarray(theta, dtype=float), np.asarray(fx, dtype=float)
     roots, falling = sign_changes(theta, fx)
     roots = np.mod(roots, TWO_PI)

@@ -30,6 +30,7 @@ from scipy.optimize import brentq
 
 from ..analysis.branches import Branch, analyse_branches, wrap_angle
 from ..analysis.jumps import JumpAngles
+from ..analysis.sensitivity.ranges import DEFAULT_SUBSIDENCE_MAX
 from ..models.quasi_static import QuasiStaticModel
 from ..physics.forces import QuasiStaticForces
 from ..physics.kinematics import crosshead_position, dead_centres
@@ -40,8 +41,8 @@ TWO_PI = 2.0 * math.pi
 
 #: the paper's three subsidence series [m]
 DEFAULT_SERIES = (0.05e-3, 0.10e-3, 0.15e-3)
-#: upper end of the subsidence sweep of Fig 8(b) [m]
-DEFAULT_SWEEP_MAX = 0.5e-3
+#: upper end of the subsidence sweep of Fig 8(b) [m] (also the default of the sensitivity sweep)
+DEFAULT_SWEEP_MAX = DEFAULT_SUBSIDENCE_MAX
 #: crank-angle window of the zoom (Fig 9) [deg]
 ZOOM_WINDOW_DEG = (170.0, 190.0)
 

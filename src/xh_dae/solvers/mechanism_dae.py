@@ -43,7 +43,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from . import compile as _compile
 from .idas import call_integrator, evaluate, integrator_options, make_integrator
-from .mechanism import Assembled, named_vector, parameter_vector, point_problems
+from .assembled import Assembled, named_vector, parameter_vector, point_problems
 from .mechanism_solution import MechanismSolution
 
 log = logging.getLogger(__name__)

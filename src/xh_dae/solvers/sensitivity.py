@@ -263,7 +263,7 @@ class SensitivityDAE:
         xf, zf = res["xf"], res["zf"]
         stats["init"] = {key: val for key, val in info.items() if key != "xdot"}
         stats["compiled"] = is_compiled
-        sol = dae._solution(grid, xf[:nx], zf[:nz], pv, stats)
+        sol = dae.solution_from_states(grid, xf[:nx], zf[:nz], pv, stats=stats)
         Sx = xf[nx:].reshape(nx, k, N, order="F")  # (nx, k, N)
         X = np.concatenate([sol.q, sol.v, sol.aux], axis=1).T
         Z = np.concatenate([sol.a, sol.lam], axis=1).T
