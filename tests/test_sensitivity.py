@@ -354,3 +354,25 @@ def test_branch_not_in_map_is_a_usage_error(default_params):
     with pytest.raises(UsageError, match="no branch 'Z'"):
         compute_sensitivity(default_params, values=np.linspace(0, 5e-4, 6), param2="speed_rpm",
                             values2=np.linspace(400, 600, 3), branch="Z")
+
+
+@pytest.mark.parametrize("kwargs, error, python, cli", [
+    ({"param": "double_acting"}, "UsageError", "param='double_acting'", "--param double_acting"),
+    ({"values": [0.0, 0.6]}, "ParameterError", "values: 1 of 2 sweep values", "--range: 1 of 2 sweep values"),
+    ({"param2": "subsidence", "values2": [0.0, 1e-4]}, "UsageError", "param2='subsidence' is the same as param",
+     "--param2 subsidence is the same as --param"),
+    ({"model": "dae", "model_options": {"rod_modes": 13}}, "UsageError", "rod_modes=13 is out of range",
+     "--rod-modes 13 is out of range"),
+])
+def test_library_errors_name_the_arguments_as_the_caller_wrote_them(default_params, kwargs, error, python, cli):
+    """From Python the messages name the keywords; with the command line's names, its options."""
+    from xh_dae.cli.sensitivity_options import CLI_NAMES
+    from xh_dae.errors import XhError
+
+    kwargs = {"values": [0.0, 1e-4], **kwargs}
+    for names, expected in ((None, python), (CLI_NAMES, cli)):
+        with pytest.raises(XhError) as e:
+            compute_sensitivity(default_params, **kwargs, **({} if names is None else {"names": names}))
+        assert type(e.value).__name__ == error and e.value.message.startswith(expected), e.value.message
+        if names is None:
+            assert "--" not in e.value.message + (e.value.hint or "")

@@ -38,12 +38,14 @@ finite-difference steps (:func:`fold_offset`)::
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from .jumps import JumpAngles, fn_partials, jump_angles
 
@@ -188,8 +190,6 @@ def _assign(cost: np.ndarray, max_cost: float) -> list[tuple[int, int]]:
     if n_r == n_c == 1:
         pairs = [(0, 0)]
     elif max(n_r, n_c) <= 4:
-        import itertools
-
         best, pairs = math.inf, []
         if n_r <= n_c:
             for cols in itertools.permutations(range(n_c), n_r):
@@ -202,8 +202,6 @@ def _assign(cost: np.ndarray, max_cost: float) -> list[tuple[int, int]]:
                 if c < best:
                     best, pairs = c, [(rr, cc) for cc, rr in enumerate(rows)]
     else:
-        from scipy.optimize import linear_sum_assignment
-
         r, c = linear_sum_assignment(big)
         pairs = list(zip(r.tolist(), c.tolist()))
     return [(r, c) for r, c in pairs if cost[r, c] <= max_cost]

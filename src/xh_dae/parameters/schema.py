@@ -7,7 +7,10 @@ exception the key itself announces).
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
+
+from ..errors import ParameterError
 
 
 @dataclass(frozen=True)
@@ -113,13 +116,10 @@ def spec(name: str) -> ParameterSpec:
     try:
         return SPECS[name]
     except KeyError:
-        from ..errors import ParameterError
         raise ParameterError(f"unknown parameter {name!r}", _suggest(name)) from None
 
 
 def _suggest(name: str) -> str:
-    import difflib
-
     close = difflib.get_close_matches(name, SPECS, n=3, cutoff=0.5)
     if close:
         return "did you mean " + " or ".join(repr(c) for c in close) + "?"

@@ -45,9 +45,12 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
+from ..backend import is_symbolic
 from ..errors import DataError, UsageError
+from ..io import atomic_path
 
 TWO_PI = 2.0 * math.pi
 
@@ -337,21 +340,15 @@ class PressureCard:
 
     @functools.lru_cache(maxsize=2)  # noqa: B019 - the card lives as long as the models using it
     def _interpolant(self, which: str):
-        import casadi as ca
-
         th, ext = self._extended
         return ca.interpolant(f"pressure_card_{which}_{self.digest[:16]}", "linear", [th], ext[which])
 
     def _eval(self, which: str, theta):
-        from ..backend import is_symbolic
-
         th, ext = self._extended
         if not is_symbolic(theta):
             t = np.asarray(theta, dtype=float)
             w = t - TWO_PI * np.floor(t / TWO_PI)
             return np.interp(w, th, ext[which])
-        import casadi as ca
-
         w = theta - TWO_PI * ca.floor(theta / TWO_PI)
         f = self._interpolant(which)
         if w.numel() == 1:
@@ -374,8 +371,6 @@ class PressureCard:
 def write_card(path, angle_deg, p_head, p_crank=None, units: str = "Pa", comment: str | None = None) -> None:
     """Write a card CSV (``crank angle [deg]``, ``p_head [units]`` (, ``p_crank [units]``)) atomically."""
     import pandas as pd
-
-    from ..io import atomic_path
 
     unit = _unit_name(units)
     if unit is None:

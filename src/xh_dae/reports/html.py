@@ -29,6 +29,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..io import write_text
+
 log = logging.getLogger(__name__)
 
 #: the inline style sheet of every report (kept small and print-friendly)
@@ -320,8 +322,6 @@ class HtmlReport:
     def write(self, path, toc: bool = True, footer: str | None = None,
               protect: tuple[Path, ...] = ()) -> Path:
         """Render and write the page atomically to ``path`` (see :func:`xh_dae.io.write_text`)."""
-        from ..io import write_text
-
         out = write_text(path, self.render(toc=toc, footer=footer), protect)
         log.debug("wrote %s (%d figures)", out, len(self.figures))
         return out

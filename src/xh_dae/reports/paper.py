@@ -24,16 +24,22 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import brentq
 
+from .._version import __version__
 from ..analysis.branches import Branch, analyse_branches, wrap_angle
 from ..analysis.jumps import JumpAngles
 from ..analysis.sensitivity.ranges import DEFAULT_SUBSIDENCE_MAX
+from ..io import atomic_path, write_json, write_text
 from ..models.quasi_static import QuasiStaticModel
+from ..parameters import SPECS, to_toml
 from ..physics.forces import QuasiStaticForces
 from ..physics.kinematics import crosshead_position, dead_centres
+from ..plotting import paper as pp
+from .html import HtmlReport
 
 log = logging.getLogger(__name__)
 
@@ -272,8 +278,6 @@ def paper_figures(data: PaperData) -> list[PaperFigure]:
     list of PaperFigure
         Drawing is deferred to each entry's ``draw()``.
     """
-    from ..plotting import paper as pp
-
     p, th = data.params, data.theta
     base, ref, series = data.base, data.reference, data.series
     ds = [c.subsidence for c in series]
@@ -392,8 +396,6 @@ def paper_figures(data: PaperData) -> list[PaperFigure]:
 
 
 def _param_rows(params) -> list[dict]:
-    from ..parameters import SPECS
-
     rows = []
     for name, s in SPECS.items():
         v = params[name]
@@ -466,10 +468,6 @@ class PaperReport:
         dict
             The summary, with ``output_dir`` set.
         """
-        from pathlib import Path
-
-        from ..io import atomic_path, write_json, write_text
-
         out = Path(out_dir)
         for name, png in self.images.items():
             with atomic_path(out / name) as tmp:
@@ -500,10 +498,6 @@ def build_paper_report(data: PaperData, dpi: float = 110, command: str | None = 
     PaperReport
         Call :meth:`PaperReport.write` to write it.
     """
-    from .. import __version__
-    from ..parameters import to_toml
-    from .html import HtmlReport
-
     p = data.params
     command = command or "xh-report paper"
     rep = HtmlReport("Crosshead subsidence: reconstruction of the paper's figures",

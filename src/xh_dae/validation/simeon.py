@@ -68,6 +68,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..errors import ParameterError
 from ..solvers import Mechanism
 
 #: pi as written in the Fortran source (the difference to numpy.pi is 4.6e-8 relative).
@@ -309,8 +310,6 @@ def run(rtol: float = 1e-14, atol: float | str | None = "scaled", alpha: float |
         ``formulation``, ``reference``, ``initial``, ``drift`` (max |g| on [0, 0.1] s) and
         ``g_end`` (max |g| at 0.1 s).
     """
-    from ..errors import ParameterError
-
     if formulation not in FORMULATIONS:
         raise ParameterError(f"unknown formulation {formulation!r}", f"use one of {', '.join(FORMULATIONS)}")
     for what, key in (("reference", reference), ("initial values", initial)):

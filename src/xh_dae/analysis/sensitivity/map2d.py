@@ -104,10 +104,10 @@ def compute_map2d(data: SensitivityData, param2: str, values2, letter: str = "A"
         if not ok[ref1] or not col_ok[i2]:
             continue
         nr = int(jr.counts[ref1])
-        names = [letter_of_flat.get(int(col_start[i2]) + m) for m in range(nr)]
-        if nr != int(col.counts[i2]) or any(n is None for n in names) or len(set(names)) != nr:
-            names = None
-        rb = track_branches(jr, ref=ref1, letters=names, valid=ok)
+        row_letters = [letter_of_flat.get(int(col_start[i2]) + m) for m in range(nr)]
+        if nr != int(col.counts[i2]) or any(n is None for n in row_letters) or len(set(row_letters)) != nr:
+            row_letters = None
+        rb = track_branches(jr, ref=ref1, letters=row_letters, valid=ok)
         for br in rb:
             letters.add(br.letter)
             if br.letter == letter:
