@@ -34,6 +34,10 @@ also gives, at any root, the (signed) distance to the nearest fold along k, used
 finite-difference steps (:func:`fold_offset`)::
 
     F ≈ F_k (k − k*) + ½ F_θθ (θ − θ*)²   ⇒   k* − k ≈ F_θ² / (2 F_θθ F_k).
+
+The module is longer than most (~770 lines) because the three steps share their data — the
+branches of step 1 say where steps 2 and 3 look, and the events name the branches they end —
+and read best as one algorithm; each step is one public function.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """Vectorised bracketing root finding: many independent brackets refined at once.
 
 Used for jump angles (sign changes of F_n), branch births/deaths, rod-load reversals and the
-sign changes of sampled signals. The method is the Illinois variant of regula falsi with a bisection safeguard: every iterate
-stays inside its bracket, so a root found is a root of the function, never a grid point, and
-the bracket shrinks to the requested width.
+sign changes of sampled signals. The method is the Illinois variant of regula falsi with a
+bisection safeguard: every iterate stays inside its bracket, so a root found is a root of the
+function, never a grid point, and the bracket shrinks to the requested width.
 """
 
 from __future__ import annotations

@@ -45,11 +45,11 @@ A jump is flagged ``near switch`` — shown, but left out of the ≤ 1e-3 target
 * the estimated FD truncation error (h/δ_j)²/8 exceeds :data:`TRUNCATION_FLAG` = 1e-4 (next to a
   fold, where h cannot shrink further without the noise dominating, the FD is not accurate enough
   to check the AD to a tenth of the target);
-* (added by :func:`~xh_dae.analysis.sensitivity.assemble.flag_neighbour_switches`) a neighbouring sweep point has a
-  different event sequence (:func:`~xh_dae.analysis.sensitivity.dae_events.event_signature`): a birth/death, or a change of the impact
-  sequence, lies within one sweep step, where dθ/dk varies without bound (fold) or θ_j itself may
-  jump (which contact end is the lift-off changes).
-
+* (added by :func:`~xh_dae.analysis.sensitivity.assemble.flag_neighbour_switches`) a neighbouring
+  sweep point has a different event sequence
+  (:func:`~xh_dae.analysis.sensitivity.dae_events.event_signature`): a birth/death, or a change of
+  the impact sequence, lies within one sweep step, where dθ/dk varies without bound (fold) or θ_j
+  itself may jump (which contact end is the lift-off changes).
 """
 
 from __future__ import annotations

@@ -172,7 +172,8 @@ def validate_values(params, param: str, values, label: str | None = None, param2
         return
     v, w, msg = first
     u = spec(param).unit
-    where = f"{param} = {format_value(v, u)}" + ("" if w is None else f", {param2} = {format_value(w, spec(param2).unit)}")
+    where = f"{param} = {format_value(v, u)}" + (
+        "" if w is None else f", {param2} = {format_value(w, spec(param2).unit)}")
     ok = [x for x in vals if all(x != b[0] for b in bad)] if param2 is None else []
     hint = (f"valid values of this sweep lie in [{format_value(min(ok), '')}, {format_value(max(ok), u)}]; "
             f"narrow {label}" if ok
