@@ -2,6 +2,9 @@
 
 Subcommands:
 
+``monitor``
+    The monitoring view of an accelerometer record against crank angle (:mod:`xh_dae.reports.monitor`).
+
 ``paper``
     Reconstruct the paper's Figs 2(a–c) and 4–9 from the quasi-static model: ``fig*.png``,
     ``index.html`` (images embedded, opens offline), ``summary.json`` (every number shown) and
@@ -239,6 +242,112 @@ def _run_sensitivity(args) -> int:
     if not mx["met"]:
         log.warning("AD vs FD relative difference %s exceeds the target %g", rel, mx["target"])
         return 1
+    return 0
+
+
+@subcommand
+def _add_monitor(sub, shared) -> None:
+    p = sub.add_parser(
+        "monitor", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=common.EXIT_CODE_EPILOG,
+        help="monitoring view of a record: acceleration vs crank angle, pressure, rod load, impacts, 36 segments",
+        description="The monitoring view of an accelerometer record: every revolution and their mean against crank\n"
+                    "angle with the cylinder pressure and the combined rod load; the quasi-static jump angles, the\n"
+                    "DAE's lift-offs and impacts (for the fitted parameters with --fit) and the impacts detected in\n"
+                    "the signal; a 36 x 10 deg segment table (segments.csv) with optional limits; the API 618\n"
+                    "reversal. Writes index.html (self-contained), PNGs, CSVs, summary.json and params.toml.")
+    p.add_argument("data", metavar="FILE.csv", help="the record (the columns xh-fit reads)")
+    p.add_argument("--fit", default=None, metavar="DIR/fit.json",
+                   help="an xh-fit result: the model uses its estimates, a record without a crank-angle column its "
+                        "phase (then --params is not used: the fit's parameters are)")
+    common.add_parameter_options(p)
+    common.add_pressure_options(p)
+    common.add_output_options(p)
+    g = p.add_argument_group("data columns")
+    g.add_argument("--time-col", default="time [s]", metavar="NAME", help="name of the time column [s]")
+    g.add_argument("--channel", action="append", default=[], metavar="MODEL=CSV",
+                   help="map a CSV column to a model channel, e.g. 'a_y3 [m/s^2]=accY'; repeatable")
+    g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
+                   help="units of every acceleration column (default: the unit in each column's name)")
+    p.add_argument("--phase", type=float, default=None, metavar="DEG",
+                   help="crank angle at the first sample [deg] for a record without a crank-angle column "
+                        "(default: the fit's phase with --fit, else 0)")
+    p.add_argument("--segment-limits", default=None, metavar="FILE.csv",
+                   help="peak limits per 10 deg segment: columns 'segment' (0-35) and '<channel> limit [m/s^2]' "
+                        "(or [g]); empty cell = no limit")
+    p.add_argument("--impact-channel", default=None, metavar="NAME",
+                   help="channel the impacts are detected in (default a_y3)")
+    p.add_argument("--impact-threshold", type=float, default=None, metavar="A",
+                   help="envelope threshold of the impact detection [m/s^2] (default: max(10 noise sigma, "
+                        "0.1 x the largest pulse))")
+    p.add_argument("--rod-modes", type=int, default=None, metavar="N",
+                   help="rod functions of the DAE (default: the fit's, else 4)")
+    p.add_argument("--dpi", type=float, default=150.0, help="PNG resolution (default 150)")
+    p.set_defaults(handler=_run_monitor)
+
+
+def _run_monitor(args) -> int:
+    import math
+
+    from ..analysis.monitor import compute_monitor
+    from ..analysis.segments import read_segment_limits
+    from ..estimation.dataset import channel_label, load_dataset, parse_channel_map
+    from ..io import prepare_output_dir
+    from ..physics.kinematics import crank_speed
+    from ..reports.fit_file import load_fit_file
+    from ..reports.monitor import build_monitor_report
+
+    if not 30 <= args.dpi <= 400:
+        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 150)")
+    if args.impact_threshold is not None and not args.impact_threshold > 0:
+        raise UsageError(f"--impact-threshold {args.impact_threshold:g} must be > 0 [m/s^2]",
+                         "leave it out for the default, or give e.g. --impact-threshold 20")
+    if args.rod_modes is not None and args.rod_modes < 0:
+        raise UsageError(f"--rod-modes {args.rod_modes} must be >= 0", "use e.g. --rod-modes 4")
+    fit = None
+    if args.fit is not None:
+        if args.params != "default":
+            raise UsageError("--params with --fit: the fit's own parameter set is the model's",
+                             "leave out --params (use --set KEY=VALUE to change a parameter)")
+        from ..parameters import parse_assignment
+
+        card = None
+        if args.pressure_card is not None:
+            card = common.apply_pressure_card(args, common.resolve_parameters(args))["pressure_card"]
+        fit = load_fit_file(args.fit, dict(parse_assignment(s) for s in args.overrides), card)
+        params = fit.params
+    else:
+        params = common.apply_pressure_card(args, common.resolve_parameters(args))
+    protect = tuple(Path(x) for x in (args.data, args.fit, args.segment_limits, args.pressure_card) if x)
+    if args.out is not None and Path(args.out).exists():
+        prepare_output_dir(args.out, force=args.force)  # fail fast on a file or a non-empty directory
+    t0 = time.perf_counter()
+    data = load_dataset(args.data, period=2 * math.pi / crank_speed(params), time_col=args.time_col,
+                        channels=parse_channel_map(args.channel), accel_units=args.accel_units)
+    for w in data.warnings:
+        log.warning("%s", w)
+    limits = read_segment_limits(args.segment_limits, data.channel_names) if args.segment_limits else None
+    mon = compute_monitor(data, params, fit=fit, phase=None if args.phase is None else math.radians(args.phase),
+                          limits=limits, threshold=args.impact_threshold, rod_modes=args.rod_modes,
+                          impact_channel=None if args.impact_channel is None else channel_label(args.impact_channel))
+    command = " ".join(["xh-report", *(sys.argv[1:] if args.argv is None else args.argv)])
+    report = build_monitor_report(mon, dpi=args.dpi, command=command)
+    out = prepare_output_dir(args.out, prefix="monitor", force=args.force)
+    names = [*report.images, *report.tables, "params.toml", "summary.json", "index.html"]
+    clash = [str(p) for p in protect if p.exists() and any(p.resolve() == (out / n).resolve() for n in names)]
+    if clash:
+        raise UsageError(f"refusing to overwrite the input file {clash[0]}", "choose another --out folder")
+    summary = report.write(out)
+    summary["wall_time_s"] = time.perf_counter() - t0
+    d = mon.detected
+    worst = summary["detected_impacts"]["max_abs_difference_deg"]
+    line = (f"monitor: {mon.angles.revolutions} revolutions; {len(d)} impacts detected in {d.channel}"
+            + (f" (largest |detected - model| {worst:.2f} deg)" if worst is not None else "")
+            + f"; DAE impacts at {', '.join(f'{a:.1f}' for a in mon.events.all_impact_angles_deg) or 'none'} deg; "
+            f"reversal {mon.reversal.reversal_deg:.1f} deg, {mon.reversal.peak_reverse_percent:.0f} %"
+            + (f"; {summary['exceedances']} segment exceedances" if mon.limits else "")
+            + f"; report in {out / 'index.html'}")
+    common.emit(args, summary, line)
     return 0
 
 
