@@ -8,9 +8,9 @@ crank angle wide) on a quiet background (free flight, rod vibration). Detection 
    is rectified and spread by a short moving maximum over :data:`ENVELOPE_DEG`: the envelope
    :math:`e = \max_{w_e} |x|`. Every run of samples with :math:`e > T` is one event; runs closer
    than :data:`MERGE_DEG` are merged (the ringing after an impact is not a second impact).
-   The threshold is :math:`T = \max(10\,\sigma, 0.1 \max|x|)` unless given: ten times the noise
+   The threshold is :math:`T = \max(10\,\sigma, 0.05 \max|x|)` unless given: ten times the noise
    (:func:`noise_sigma`, the robust spread of the first differences, which the slow background
-   hardly changes) and a tenth of the record's largest pulse, so that on clean data the rod's
+   hardly changes) and a twentieth of the record's largest pulse, so that on clean data the rod's
    ringing is not taken for impacts.
 2. **Onset.** The impact angle is where the pulse *starts* (the contact start the model reports as
    its impact angle), not its peak, which comes ~1° later. Before the half-height point of the
@@ -43,7 +43,7 @@ MERGE_DEG = 3.0
 #: background fit window before an event, and its gap to the threshold crossing [deg]
 PRE_DEG, GAP_DEG = 3.0, 1.0
 #: default threshold: this many noise sigmas, and at least this fraction of the largest pulse
-THRESHOLD_SIGMAS, THRESHOLD_FRACTION = 10.0, 0.1
+THRESHOLD_SIGMAS, THRESHOLD_FRACTION = 10.0, 0.05
 #: onset level: this many noise sigmas, and at least this fraction of the pulse
 ONSET_SIGMAS, ONSET_FRACTION = 4.0, 0.05
 
@@ -114,7 +114,7 @@ def detect_impacts(theta, a, time=None, revolution=None, channel: str = "", thre
     channel
         Label recorded in the result.
     threshold
-        Envelope threshold [m/s²]; default :math:`\\max(10\\sigma, 0.1\\max|x|)`.
+        Envelope threshold [m/s²]; default :math:`\\max(10\\sigma, 0.05\\max|x|)`.
 
     Returns
     -------

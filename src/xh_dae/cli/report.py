@@ -279,7 +279,7 @@ def _add_monitor(sub, shared) -> None:
                    help="channel the impacts are detected in (default a_y3)")
     p.add_argument("--impact-threshold", type=float, default=None, metavar="A",
                    help="envelope threshold of the impact detection [m/s^2] (default: max(10 noise sigma, "
-                        "0.1 x the largest pulse))")
+                        "0.05 x the largest pulse))")
     p.add_argument("--rod-modes", type=int, default=None, metavar="N",
                    help="rod functions of the DAE (default: the fit's, else 4)")
     p.add_argument("--dpi", type=float, default=150.0, help="PNG resolution (default 150)")

@@ -90,7 +90,7 @@ def plot_overview(data):
     """Acceleration of every channel, cylinder pressure and rod load against crank angle (module doc)."""
     labels = list(data.channels)
     n = len(labels) + 2
-    fig, axes = new_figure(n, 1, figsize=(16.0, 3.1 * n), sharex=True)
+    fig, axes = new_figure(n, 1, figsize=(14.0, 3.0 * n), sharex=True)
     axes = axes[:, 0]
     for ax, label in zip(axes, labels):
         _channel_panel(ax, data, label)
@@ -123,7 +123,9 @@ def plot_overview(data):
     crank_angle_axis(axr)
     axr.set_xticks(range(0, 361, 30))
     fig.legend(handles=_legend_handles(), fontsize=10, loc="outside upper center", ncol=7)
-    axes[0].set_title(f"{data.source}: {data.angles.revolutions} revolutions; crank angle from "
+    from pathlib import Path
+
+    axes[0].set_title(f"{Path(data.source).name}: {data.angles.revolutions} revolutions; crank angle from "
                       f"{data.angles.source}", fontsize=10, loc="left")
     return fig
 
@@ -201,7 +203,7 @@ def plot_segments(data):
     several = len(labels) > 1
     multi = data.angles.revolutions > 1
     n = len(labels) * (2 if multi else 1)
-    fig, axes = new_figure(n, 1, figsize=(16.0, 3.0 * n))
+    fig, axes = new_figure(n, 1, figsize=(14.0, 2.8 * n))
     axes = axes[:, 0]
     rows = t[t["revolution"] == "all"]
     k = rows["segment"].to_numpy(dtype=int)

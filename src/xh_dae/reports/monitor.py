@@ -150,7 +150,9 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
     from .html import DEFAULT_CSS, HtmlReport
 
     command = command or "xh-report monitor"
-    rep = HtmlReport(f"Monitoring view: {data.source}",
+    from pathlib import Path
+
+    rep = HtmlReport(f"Monitoring view: {Path(data.source).name}",
                      subtitle=f"xh-dae {__version__} · crosshead acceleration against crank angle · "
                               f"{data.angles.revolutions} revolutions", css=DEFAULT_CSS + WIDE_CSS_EXTRA, dpi=dpi)
     rep.heading("Summary", id="summary")
