@@ -263,7 +263,7 @@ def test_monitor_page_in_headless_chromium(monitor_run, tmp_path):
 
 
 @pytest.mark.parametrize("case", ["missing", "fit-not-json", "fit-and-params", "threshold", "limits", "short",
-                                  "channel"])
+                                  "channel", "phase-with-crank-angle"])
 def test_monitor_exit_codes(case, synth_record, tmp_path):
     d, csv, limits = synth_record
     out = tmp_path / "out"
@@ -289,6 +289,9 @@ def test_monitor_exit_codes(case, synth_record, tmp_path):
         df.to_csv(argv[0], index=False)
     elif case == "channel":
         argv += ["--impact-channel", "a_x9"]
+        expected = 2
+    elif case == "phase-with-crank-angle":  # the synth record has a crank-angle column
+        argv += ["--phase", "30"]
         expected = 2
     assert _run(argv) == expected
     assert not out.exists()  # nothing half-written

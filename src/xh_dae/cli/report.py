@@ -326,6 +326,9 @@ def _run_monitor(args) -> int:
                         channels=parse_channel_map(args.channel), accel_units=args.accel_units)
     for w in data.warnings:
         log.warning("%s", w)
+    if args.phase is not None and data.crank_angle is not None:
+        raise UsageError("--phase applies to a record without a crank-angle column; this one has one",
+                         "leave out --phase (the record's crank angles are used)")
     limits = read_segment_limits(args.segment_limits, data.channel_names) if args.segment_limits else None
     mon = compute_monitor(data, params, fit=fit, phase=None if args.phase is None else math.radians(args.phase),
                           limits=limits, threshold=args.impact_threshold, rod_modes=args.rod_modes,

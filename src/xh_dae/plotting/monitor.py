@@ -222,8 +222,9 @@ def plot_segments(data):
             ax.step(np.r_[10 * k, 360], np.r_[lim, lim[-1]], where="post", color=COLORS["exceeded"], lw=1.2,
                     ls="--", label="limit")
         ax.set_ylabel(f"{C.name_of(label)} [{unit}]")
-        ax.set_title(f"{C.name_of(label)} per 10° segment" + (f": {int(exc.sum())} segments over the limit (red)"
-                                                              if label in data.limits else ""),
+        n_exc = int(exc.sum())
+        ax.set_title(f"{C.name_of(label)} per 10° segment" + (f": {n_exc} segment{'s' * (n_exc != 1)} over the "
+                                                              "limit (red)" if label in data.limits else ""),
                      fontsize=10, loc="left")
         ax.legend(fontsize=9, loc="upper right")
         crank_angle_axis(ax)

@@ -117,7 +117,8 @@ def load_fit_file(path, overrides=None, card=None) -> FitFile:
     try:
         values = dict(doc["parameters"])
         values["pressure_card"] = _card(values, path, card)
-        base = ParameterSet(values, name=f"fit {path.parent.name or path.name}")
+        set_name = (doc.get("configuration") or {}).get("parameter_set") or "custom"
+        base = ParameterSet(values, name=f"{set_name} + fit estimates")
         over = {}
         for name, e in est.items():
             if e.get("kind") == "model":

@@ -176,6 +176,13 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
         "triangle) against the model's impact angle (red line).")
 
     rep.heading("Impacts", id="impacts")
+    rep.paragraph(
+        "Detection: the deviation from a 20° moving median is rectified and spread by a 1° moving maximum (the "
+        "envelope); each run above the threshold (default: the larger of 10 noise sigmas and 5 % of the largest "
+        "pulse; runs closer than 3° merged) is one impact. Its angle is the pulse's onset: where |a − b| first "
+        "exceeds the larger of 4 sigmas and 5 % of the pulse, b a straight line fitted to the 3° of signal "
+        "ending 1° before the pulse's half-height point. The model's impact angles are contact starts, so the "
+        "two are comparable; the difference is to the nearest DAE impact on the circle.")
     imp = impacts_frame(data)
     rep.table(imp, id="detected-impacts",
               caption=f"Impacts detected in {data.detected.channel} (envelope above {data.detected.threshold:.3g} m/s²; "
@@ -212,16 +219,17 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
         + (", limits (dashed) and segments over them (red)" if data.limits else "")
         + ("; below, the peak per revolution and segment" if data.angles.revolutions > 1 else "") + ".")
     overall = data.segments[data.segments["revolution"] == "all"]
+    seg_formats = {c: "{:.3g}" for c in data.segments.columns if "[m/s^2]" in str(c)}
+    seg_formats.update({c: (lambda v: "EXCEEDED" if v else "") for c in data.segments.columns
+                        if str(c).endswith("exceeded")})
     rep.table(overall, id="segment-table",
               caption="36 × 10° segments over all revolutions (segment k covers [10k, 10k + 10)°); per-revolution "
-                      "rows are in segments.csv",
-              formats={c: "{:.3g}" for c in overall.columns if "[m/s^2]" in str(c)})
+                      "rows are in segments.csv", formats=seg_formats)
     if data.limits:
         exc = [c for c in data.segments.columns if str(c).endswith("exceeded")]
         mask = data.segments[exc].any(axis=1)
         rep.table(data.segments[mask], id="exceedances",
-                  caption=f"Segments over their limit ({int(mask.sum())} rows)",
-                  formats={c: "{:.3g}" for c in data.segments.columns if "[m/s^2]" in str(c)})
+                  caption=f"Segments over their limit ({int(mask.sum())} rows)", formats=seg_formats)
 
     rep.heading("Files and reproduction", id="files")
     tables = {"segments.csv": data.segments, "impacts.csv": imp, "model_events.csv": ev,
