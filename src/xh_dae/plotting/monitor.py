@@ -1,6 +1,7 @@
 """Figures of the monitoring view (``xh-report monitor``): one crank-angle axis for everything.
 
-* :func:`plot_overview` — per channel every revolution (grey) and their mean (black) with the DAE's
+* :func:`plot_overview` — per channel every revolution (grey; beyond :data:`MAX_OVERLAY` revolutions a
+  band from the smallest to the largest value and that many of them) and their mean (black) with the DAE's
   curve, then the cylinder pressure and the combined rod load; model and detected angles marked on
   every panel, segments over their limit shaded;
 * :func:`plot_impact_zooms` — ±:data:`ZOOM_DEG` around every model impact, so that the onset of each
@@ -18,6 +19,8 @@ from .style import crank_angle_axis, jump_labels, new_figure
 
 #: half width of an impact zoom [deg]
 ZOOM_DEG = 8.0
+#: revolutions drawn as lines at the most (more: a min-max band and this many lines)
+MAX_OVERLAY = 40
 #: marker colours: quasi-static jumps, DAE lift-offs, DAE impacts, detected impacts
 COLORS = {"jump": "tab:purple", "liftoff": "tab:green", "impact": "tab:red", "detected": "tab:blue",
           "exceeded": "tab:red"}
@@ -57,12 +60,27 @@ def _exceeded_segments(data, label) -> list[int]:
     return [int(s) for s, e in zip(rows["segment"], rows[f"{pre}exceeded"]) if e]
 
 
+def _revolutions(ax, x, rows) -> None:
+    """The revolutions as thin grey lines in one collection: all of them up to :data:`MAX_OVERLAY`, else that
+    many evenly spread, over a band from the smallest to the largest value of all (rendering hundreds of
+    translucent lines takes minutes and shows no more)."""
+    from matplotlib.collections import LineCollection
+
+    if rows.shape[0] > MAX_OVERLAY:
+        ax.fill_between(x, rows.min(axis=0), rows.max(axis=0), color="0.8", lw=0)
+        rows = rows[np.linspace(0, rows.shape[0] - 1, MAX_OVERLAY).round().astype(int)]
+    if rows.size:
+        segs = np.stack([np.broadcast_to(x, rows.shape), rows], axis=-1)
+        ax.add_collection(LineCollection(segs, colors="0.55", linewidths=0.6, alpha=0.45))
+        ax.update_datalim(segs.reshape(-1, 2))
+        ax.autoscale_view()
+
+
 def _channel_panel(ax, data, label, lo=0.0, hi=360.0) -> None:
     per, mean = data.per_rev[label], data.mean[label]
     g = data.grid_deg
     sel = (g >= lo) & (g <= hi)
-    for row in per:
-        ax.plot(g[sel], row[sel], color="0.55", lw=0.6, alpha=0.45)
+    _revolutions(ax, g[sel], per[:, sel])
     ax.plot(g[sel], mean[sel], color="k", lw=1.0, zorder=3, label=f"mean of {per.shape[0]} revolutions")
     ev = data.events
     if label in ev.dae_channels:  # under the mean, wider: both stay visible where they agree
@@ -167,10 +185,10 @@ def plot_impact_zooms(data):
             for s in (-360.0, 0.0, 360.0):
                 if lo <= a + s <= hi:
                     ax.axvline(a + s, color=COLORS["liftoff"], ls=":", lw=1.4)
-        for a in data.detected.angle_deg:
-            for s in (-360.0, 0.0, 360.0):
-                if lo <= a + s <= hi:
-                    ax.plot([a + s], [0.97], "v", color=COLORS["detected"], ms=8, transform=ax.get_xaxis_transform())
+        shifted = np.concatenate([data.detected.angle_deg + s for s in (-360.0, 0.0, 360.0)])
+        shifted = shifted[(shifted >= lo) & (shifted <= hi)]
+        ax.plot(shifted, np.full(shifted.size, 0.97), "v", color=COLORS["detected"], ms=8,
+                transform=ax.get_xaxis_transform())
         ax.set_xlim(lo, hi)
         ax.set_title(f"impact near {c % 360:.1f}°", fontsize=10)
         ax.set_xlabel("crank angle [deg]")
@@ -184,8 +202,7 @@ def plot_impact_zooms(data):
 def _zoom_curves(ax, data, label, lo, hi, offset) -> None:
     g = data.grid_deg
     sel = (g >= lo) & (g <= hi)
-    for row in data.per_rev[label]:
-        ax.plot(g[sel] + offset, row[sel], color="0.55", lw=0.7, alpha=0.5)
+    _revolutions(ax, g[sel] + offset, data.per_rev[label][:, sel])
     ax.plot(g[sel] + offset, data.mean[label][sel], color="k", lw=1.0, zorder=3)
     ev = data.events
     if label in ev.dae_channels:

@@ -166,7 +166,8 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
 
     rep.heading("Acceleration, pressure and rod load", id="overview-section")
     fig("overview.png", plot_overview(data),
-        "Measured acceleration against crank angle: every revolution (grey), their mean (black) and the DAE model "
+        "Measured acceleration against crank angle: every revolution (grey; with more than 40 revolutions, 40 of "
+        "them over a light band from the smallest to the largest value of all), their mean (black) and the DAE model "
         "(orange); below, the cylinder pressure and the combined rod load F_x on the same axis. Purple dashed: "
         "quasi-static jump angles (sign changes of F_n, letters A, B, ...); green dotted: the DAE's lift-offs; red: "
         "the DAE's impacts (contact starts); blue triangles: impact onsets detected in the signal; red bands: "
