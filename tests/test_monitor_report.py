@@ -141,6 +141,39 @@ def test_detect_impacts_on_known_pulses():
     np.testing.assert_allclose(diff, [-0.3, 0.3], atol=1e-12)
 
 
+def _events(impacts):
+    from xh_dae.analysis.monitor import ModelEvents
+
+    return ModelEvents([], [], [], list(impacts), list(impacts), [], np.zeros(0), {})
+
+
+#: the DAE's contact starts for the shipped sample's truth (d = 0.24 mm, m3 = 72 kg, E = 1.85e11 Pa), from
+#: ``xh-sim --set subsidence=2.4e-4 --set reciprocating_mass=72 --set rod_youngs_modulus=1.85e11``
+SAMPLE_TRUTH_IMPACTS = (6.227, 16.553, 100.424, 111.060, 200.641, 211.076, 336.795)
+
+
+def test_shipped_sample_angles_revolutions_and_detection(default_params):
+    from xh_dae.analysis.monitor import compute_monitor
+    from xh_dae.estimation.dataset import load_dataset
+    from xh_dae.parameters import data_dir
+
+    data = load_dataset(data_dir() / "samples" / "accel_default.csv")
+    truth = default_params.updated(subsidence=2.4e-4, reciprocating_mass=72.0, rod_youngs_modulus=1.85e11)
+    # without a phase: a warning, since the record (phase 30 deg) has no crank-angle column
+    m0 = compute_monitor(data, truth, events=_events(SAMPLE_TRUTH_IMPACTS))
+    assert any("no crank-angle column" in w for w in m0.warnings)
+    # with the generator's phase: 2 complete revolutions (2420 samples = 2.0005 revolutions at 496 rpm)
+    m = compute_monitor(data, truth, phase=math.radians(30.0), events=_events(SAMPLE_TRUTH_IMPACTS))
+    assert m.warnings == [] and m.angles.revolutions == 2
+    assert m.angles.theta[0] == pytest.approx(math.radians(30.0))
+    # 1209.68 samples per revolution: revolution k holds the samples j with 1209.68 k <= j < 1209.68 (k + 1),
+    # j = 0..1209 and 1210..2419 (the last sample, 2419 < 2419.35, is still in revolution 1)
+    assert np.bincount(m.angles.revolution).tolist() == [1210, 1210]
+    # every truth impact found in both revolutions, each within 0.5 deg
+    assert len(m.detected) == 14 and np.nanmax(np.abs(m.difference_deg)) < 0.5
+    assert sorted(np.round(m.nearest_deg, 3)) == sorted(SAMPLE_TRUTH_IMPACTS * 2)
+
+
 # ---------------------------------------------------------------- fit.json
 def _fake_fit(tmp_path, params):
     """A fit.json with the layout of xh-fit's (estimates, derived, parameters, dataset, settings)."""

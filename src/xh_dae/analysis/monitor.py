@@ -222,6 +222,10 @@ class MonitorData:
         Channel label -> 36 limits [m/s²] (empty without ``--segment-limits``).
     fit
         The :class:`~xh_dae.reports.fit_file.FitFile`, or None.
+    dataset_info
+        :meth:`~xh_dae.estimation.dataset.Dataset.describe` of the record.
+    warnings
+        What the reader should know before trusting the angles (loading warnings, an unknown phase).
     """
 
     source: str
@@ -243,6 +247,7 @@ class MonitorData:
     limits: dict = field(default_factory=dict)
     fit: object = None
     dataset_info: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
 
 def model_events(params, rod_modes: int = 4, rtol: float = 1e-8) -> ModelEvents:
@@ -301,8 +306,14 @@ def compute_monitor(dataset, params, *, fit=None, phase: float | None = None, li
 
     omega = crank_speed(params)
     t_ref = None
+    warnings = list(dataset.warnings)
     if phase is None and fit is not None and fit.phase is not None:
         phase, t_ref = fit.phase, fit.t_start
+    if dataset.crank_angle is None and phase is None:
+        msg = ("the record has no crank-angle column and neither --fit nor --phase was given: its first sample "
+               "is taken as crank angle 0, so measured and model angles differ by the record's unknown phase")
+        log.warning(msg)
+        warnings.append(msg)
     ang = record_angles(dataset, omega, phase, t_ref)
     keep = ang.kept
     chans = {k: np.asarray(v)[keep] for k, v in dataset.channels.items()}
@@ -353,4 +364,4 @@ def compute_monitor(dataset, params, *, fit=None, phase: float | None = None, li
         table = S.mark_exceedances(table, limits, len(chans))
     return MonitorData(dataset.source, params, kept_angles, chans, grid, per, mean, pressure, p_source,
                        rod_load, reversal, events, det, near, diff, table, dict(limits or {}), fit,
-                       dataset.describe())
+                       dataset.describe(), warnings)

@@ -156,6 +156,8 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
                      subtitle=f"xh-dae {__version__} · crosshead acceleration against crank angle · "
                               f"{data.angles.revolutions} revolutions", css=DEFAULT_CSS + WIDE_CSS_EXTRA, dpi=dpi)
     rep.heading("Summary", id="summary")
+    for w in data.warnings:
+        rep.paragraph("Warning: " + w, cls="note")
     rep.bullets(_bullets(data))
     images, figures = {}, []
 
@@ -257,6 +259,7 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
         "fit": None if data.fit is None else {"file": str(data.fit.path), "converged": data.fit.converged,
                                               "estimates": data.fit.estimates, "derived": data.fit.derived},
         "pressure_source": data.pressure_source,
+        "warnings": data.warnings,
         "quasi_static_jump_angles_deg": data.events.jump_angles_deg,
         "dae": {"liftoff_angles_deg": data.events.liftoff_angles_deg,
                 "impact_angles_deg": data.events.impact_angles_deg,
