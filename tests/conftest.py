@@ -3,8 +3,10 @@
 Compiled model code goes to ``$XH_DAE_CACHE_DIR``: for the test session that is a fresh folder
 under pytest's temporary directory, so a run compiles and loads the same way on a fresh machine
 (CI) as on a developer's, whatever the machine's cache holds, and leaves that cache alone. Each
-model is compiled once per session. An ``XH_DAE_CACHE_DIR`` set by the user is kept, so
-``XH_DAE_CACHE_DIR=~/.cache/xh-dae pytest`` reuses the machine's cache on purpose. A module may
+model is compiled once per run: the pytest-xdist workers of a run share the folder (the compile
+cache locks a compilation and renames its library into place, so concurrent workers are safe).
+An ``XH_DAE_CACHE_DIR`` set by the user is kept, so ``XH_DAE_CACHE_DIR=~/.cache/xh-dae pytest``
+reuses the machine's cache on purpose. A module may
 still set the variable for its own tests (``test_mechanism.py`` and ``test_sensitivity_dae.py``
 check the files in their cache)."""
 
@@ -38,6 +40,11 @@ def _session_compile_cache(tmp_path_factory):
     if os.environ.get(CACHE_ENV):
         yield
         return
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # one folder for every worker of the run: each model compiles once
+    cache = base / "xh-dae-cache"
+    cache.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(CACHE_ENV, str(tmp_path_factory.mktemp("xh-dae-cache")))
+        mp.setenv(CACHE_ENV, str(cache))
         yield
