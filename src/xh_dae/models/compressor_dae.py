@@ -62,8 +62,9 @@ log = logging.getLogger(__name__)
 GUIDES = ("contact", "bilateral")
 
 #: parameters that change the structure of the equations (not symbolic inputs); a pressure card
-#: is structural too but kept in its own field of :class:`Structure`
-STRUCTURAL = tuple(k for k, s in SPECS.items() if s.kind not in ("float", "card"))
+#: is structural too but kept in its own field of :class:`Structure`; monitoring levels (kind
+#: ``"level"``) are neither inputs nor structure: no model sees them
+STRUCTURAL = tuple(k for k, s in SPECS.items() if s.kind in ("bool", "choice"))
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,9 @@ class ParameterSpec:
     description
         One line for ``--help``, the README and reports.
     kind
-        ``"float"``, ``"bool"``, ``"choice"`` or ``"card"`` (a
+        ``"float"`` (a number the models take as an input), ``"level"`` (a number the models never
+        see: a monitoring level read by the reports, so that adding one changes no compiled model),
+        ``"bool"``, ``"choice"`` or ``"card"`` (a
         :class:`~xh_dae.physics.pressure_card.PressureCard`).
     positive
         Value must be > 0 (floats).
@@ -105,6 +107,11 @@ SPECS: dict[str, ParameterSpec] = {s.name: s for s in [
        nonnegative=True),
     _P("gravity", "m/s^2", "gravitational acceleration acting downward (-y); 0 as in the paper",
        nonnegative=True),
+    # --- monitoring levels (xh-report trend; not inputs of any model) -----------------------
+    _P("subsidence_alarm", "m", "alarm level of the subsidence d (xh-report trend --alarm)", kind="level",
+       positive=True, optional=True),
+    _P("subsidence_danger", "m", "danger level of the subsidence d (xh-report trend --danger; exit 1 when "
+       "the latest estimate reaches it)", kind="level", positive=True, optional=True),
 ]}
 
 

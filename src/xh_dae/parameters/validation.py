@@ -105,6 +105,10 @@ def check_consistency(p: dict) -> None:
                                  "add the crank-end pressure as a 'p_crank [Pa]' column, or set double_acting = false")
         raise ParameterError(f"the {card} has a p_crank column but the parameter set is single-acting",
                              "set double_acting = true, or remove the p_crank column from the card")
+    alarm, danger = p.get("subsidence_alarm"), p.get("subsidence_danger")
+    if alarm is not None and danger is not None and not alarm < danger:
+        raise ParameterError(f"subsidence_alarm = {alarm:g} m must be below subsidence_danger = {danger:g} m",
+                             "the alarm level warns before the danger level: make it the smaller one")
     if p["rod_diameter"] >= p["bore"]:
         raise ParameterError(f"rod_diameter = {p['rod_diameter']:g} m must be smaller than bore = {p['bore']:g} m",
                              "check the units (metres) of rod_diameter and bore")
