@@ -8,6 +8,12 @@ each channel's RMS (seeded by ``--seed``), optionally a phase offset and a senso
   channels (``a_y3 [m/s^2]``, ``a3 [m/s^2]``), readable by ``xh-fit`` as it is;
 * ``accel.truth.json`` beside it — the true values, noise levels, seed and settings.
 
+``--timestamp ISO`` (the time of the first sample, ISO 8601; UTC without an offset) adds the column
+``timestamp [UTC]`` (every sample's absolute time) and puts the stamp into the file names:
+``{timestamp}`` in ``--out`` is replaced by it, else it is appended to the stem
+(``accel.csv`` -> ``accel_20260115T000000Z.csv``), so that a series of records for
+``xh-report trend`` is one command per record.
+
 ``--pressure-card FILE`` drives the model with a measured pressure card instead of the polytropic
 cycle (recorded in the truth); ``--write-pressure`` adds the model's cylinder pressures per sample,
 ``p_head [Pa]`` and, double-acting, ``p_crank [Pa]`` (noise-free).
@@ -59,7 +65,22 @@ def build_parser():
     p.add_argument("--rtol", type=float, default=1e-10, help="IDAS relative tolerance (default 1e-10)")
     p.add_argument("--warmup", type=int, default=3, metavar="N",
                    help="warm-up revolutions before the first sample (default 3)")
+    p.add_argument("--timestamp", default=None, metavar="ISO",
+                   help="time of the first sample (ISO 8601, e.g. 2026-01-15T08:00:00Z; UTC without an offset): "
+                        "written as a 'timestamp [UTC]' column and into the file name ('{timestamp}' in --out, "
+                        "else appended to its stem)")
     return p
+
+
+def timestamped_path(out: Path, seconds: float) -> Path:
+    """``--out`` with the record's stamp (``20260115T000000Z``): ``{timestamp}`` replaced, else
+    ``_STAMP`` appended to the stem (module doc)."""
+    from ..timestamps import file_stamp
+
+    stamp = file_stamp(seconds)
+    if "{timestamp}" in out.name:
+        return out.with_name(out.name.replace("{timestamp}", stamp))
+    return out.with_name(f"{out.stem}_{stamp}{out.suffix or '.csv'}")
 
 
 def _bias(items) -> dict | float | None:
@@ -98,6 +119,16 @@ def _run(args) -> int:
     from ..io import write_csv, write_json
 
     out = Path(args.out)
+    start_time = None
+    if args.timestamp is not None:
+        from ..timestamps import parse_timestamp
+
+        try:
+            start_time = parse_timestamp(args.timestamp)
+        except ValueError as e:
+            raise UsageError(f"--timestamp: {e}", "write the time of the first sample as ISO 8601, "
+                                                   "e.g. --timestamp 2026-01-15T08:00:00Z") from None
+        out = timestamped_path(out, start_time)
     tpath = truth_path(out)
     if out.is_dir():
         raise UsageError(f"--out {out} is a directory", "give a file name, e.g. --out accel.csv")
@@ -113,7 +144,8 @@ def _run(args) -> int:
     table, truth = synthesize(params, noise=args.noise, seed=args.seed, rate=args.rate, cycles=args.cycles,
                               phase=math.radians(args.phase), bias=_bias(args.bias), channels=channels,
                               rod_modes=args.rod_modes, rtol=args.rtol, warmup=args.warmup,
-                              crank_angle=not args.no_crank_angle, write_pressure=args.write_pressure)
+                              crank_angle=not args.no_crank_angle, write_pressure=args.write_pressure,
+                              start_time=start_time)
     truth.update({"csv": out.name, "xh_dae_version": __version__, "versions": common.version_string(),
                   "command": " ".join(["xh-synth", *(sys.argv[1:] if args.argv is None else args.argv)])})
     write_csv(out, table)

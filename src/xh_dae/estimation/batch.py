@@ -32,6 +32,8 @@ Outputs in the batch's output directory (:func:`write_batch`):
   (``subsidence [m]``, ``subsidence stderr [m]``, ``subsidence ci95 lo [m]``,
   ``subsidence ci95 hi [m]``, ``subsidence ci method``), the reduced χ², the wall time of the fit
   and the error message;
+* ``fleet.csv`` also has ``timestamp [UTC]`` when a file has a ``timestamp [UTC]`` column (its
+  first row, the record's time; ``xh-synth --timestamp``), for ``xh-report trend``;
 * ``fleet.png`` — the subsidence with its 95 % interval per file, files without an estimate
   marked (:func:`~xh_dae.plotting.fit.plot_fleet`);
 * ``<file stem>/fit.json`` (and ``fit.png``) per file with an estimate, as a single ``xh-fit``
@@ -330,7 +332,28 @@ def run_batch(items: Sequence[FileItem], settings: BatchSettings, workers: int |
     for r in rows:
         if r["status"] != "ok":
             log.warning("%s: %s%s", r["file"], r["status"], f": {r['error']}" if r["error"] else "")
+    _add_timestamps(items, rows, summaries)
     return BatchResult(pattern, rows, where, time.perf_counter() - t0, summaries, pngs)
+
+
+def _add_timestamps(items: Sequence[FileItem], rows: list, summaries: list) -> None:
+    """Each file's record time (its ``timestamp [UTC]`` column, first row; :mod:`xh_dae.timestamps`)
+    as ``row["timestamp"]`` and ``fit.json["dataset"]["timestamp"]``, normalised to UTC; left out
+    when the file has none or it is not ISO 8601 (logged), so fleets without timestamps are as before."""
+    from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
+
+    for it, row, summary in zip(items, rows, summaries):
+        text = record_timestamp(it.data) if it.data else None
+        stamp = ""
+        if text:
+            try:
+                stamp = format_timestamp(parse_timestamp(text), 6)
+            except ValueError as e:
+                log.warning("%s: timestamp column: %s", it.path, e)
+        if stamp:
+            row["timestamp"] = stamp
+            if summary is not None:
+                summary["dataset"] = {**summary.get("dataset", {}), "timestamp": stamp}
 
 
 def fleet_table(rows: Sequence[dict]):
@@ -346,6 +369,8 @@ def fleet_table(rows: Sequence[dict]):
     for r in rows:
         rec = {"file": r["file"], "sha256": r["sha256"], "status": r["status"], "converged": r["converged"],
                "identifiable": r["identifiable"]}
+        if any(q.get("timestamp") for q in rows):  # records with a timestamp column (xh-synth --timestamp)
+            rec["timestamp [UTC]"] = r.get("timestamp", "")
         for k, unit in names:
             e = r["estimates"].get(k)
             u = f" [{unit}]"

@@ -17,6 +17,10 @@ Noise: independent Gaussian white noise on each channel with standard deviation
 ``bias`` per channel. The crank-angle column (a key-phasor) is written unless
 ``crank_angle=False``.
 
+Timestamp: with ``start_time`` (POSIX seconds, UTC) the record gets the column
+``timestamp [UTC]``, the ISO 8601 time of every sample (:mod:`xh_dae.timestamps`), and the truth
+its ``timestamp``; ``xh-report trend`` reads a record's time from it.
+
 Pressure: a parameter set with a ``pressure_card`` drives the model with the card's pressures;
 ``write_pressure=True`` adds the model's cylinder pressures at every sample (``p_head [Pa]`` and,
 double-acting, ``p_crank [Pa]``; the DAE's own outputs, noise-free).
@@ -42,8 +46,8 @@ DEFAULT_CHANNELS = (C.A_Y3, C.A3)
 def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_000.0,
                cycles: float = 2, phase: float = 0.0, bias: Mapping | float | None = None,
                channels: Sequence[str] = DEFAULT_CHANNELS, rod_modes: int = 4, rtol: float = 1e-10,
-               warmup: int = 3, crank_angle: bool = True, compiled="auto", write_pressure: bool = False
-               ) -> tuple[pd.DataFrame, dict]:
+               warmup: int = 3, crank_angle: bool = True, compiled="auto", write_pressure: bool = False,
+               start_time: float | None = None) -> tuple[pd.DataFrame, dict]:
     """Simulate, add noise, and return the CSV table and the truth (module doc).
 
     Parameters
@@ -70,6 +74,9 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         Write the ``crank angle [deg]`` column.
     write_pressure
         Write the model's cylinder pressures per sample (module doc).
+    start_time
+        Time of the first sample, POSIX seconds (UTC): adds the ``timestamp [UTC]`` column
+        (module doc).
 
     Returns
     -------
@@ -118,6 +125,10 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         cols[C.P_HEAD] = res.outputs["p_he"]
         if double:
             cols[C.P_CRANK] = res.outputs["p_ce"]
+    if start_time is not None:
+        from ..timestamps import COLUMN, sample_timestamps
+
+        cols[COLUMN] = sample_timestamps(start_time, t)
     table = pd.DataFrame(cols)
     values = {k: params[k] for k in ("subsidence", "reciprocating_mass", "crosshead_mass",
                                      "rod_youngs_modulus")}
@@ -138,4 +149,8 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         "model": sim.settings(),
         "parameter_set": params.to_dict(),
     }
+    if start_time is not None:
+        from ..timestamps import format_timestamp
+
+        truth["timestamp"] = format_timestamp(start_time, 6)
     return table, truth
