@@ -7,6 +7,12 @@ Subcommands:
     ``index.html`` (images embedded, opens offline), ``summary.json`` (every number shown) and
     ``params.toml`` (the resolved parameter set) in the output directory.
 
+``trend``
+    The subsidence of fitted records against time (``xh-fit --batch`` folders or ``fit.json``
+    files), its robust weighted trend and the date it reaches the alarm and danger levels:
+    ``trend.csv``, ``forecast.csv``, ``trend.png``, ``summary.json``, ``index.html``; exit 1 when a
+    danger level is exceeded (:mod:`xh_dae.reports.trend`).
+
 Adding a subcommand is one function decorated with :func:`subcommand`: it receives the
 subparsers object, adds its parser and options, and sets ``handler`` (``args -> exit code``).
 The shared options ``--json``, ``-v``, ``-q`` work before or after the subcommand name.
@@ -238,6 +244,97 @@ def _run_sensitivity(args) -> int:
         return 1
     if not mx["met"]:
         log.warning("AD vs FD relative difference %s exceeds the target %g", rel, mx["target"])
+        return 1
+    return 0
+
+
+@subcommand
+def _add_trend(sub, shared) -> None:
+    from ..reports.trend import DEFAULT_HORIZON, DAY
+
+    p = sub.add_parser(
+        "trend", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="record times (--timestamp-from):\n"
+               "  auto            fleet.csv 'timestamp [UTC]', else fit.json dataset.timestamp, else the data file's\n"
+               "                  'timestamp [UTC]' (or 'timestamp') column (xh-synth --timestamp writes them)\n"
+               "  fleet[:COLUMN]  a column of fleet.csv;  column[:NAME]  the data file's column, first row\n"
+               "  name[:REGEX]    the data file's name (group 'ts', else group 1, else the match; default: basic or\n"
+               "                  extended ISO 8601, e.g. 20260115T080000Z or 2026-01-15)\n"
+               "series (--group-by): none, dir (one per input), name:REGEX (group 'group'), fleet:COLUMN, column:NAME\n\n"
+               "exit codes:\n  0  success, no danger level exceeded\n"
+               "  1  a danger level is exceeded: the latest fit of a series is at or above it\n"
+               "  2  usage or parameter error\n"
+               "  3  bad input (not a fit folder, no timestamp found, a regex that does not parse, no fit with an "
+               "estimate)",
+        help="subsidence of many fits against time: robust weighted trend, forecast of the alarm/danger dates",
+        description="Plot the fitted subsidence d of many records (xh-fit --batch output folders, xh-fit folders or\n"
+                    "fit.json files) against the record time, fit a robust weighted linear trend and forecast the\n"
+                    "date it reaches the alarm and danger levels, with 95 % intervals. Writes trend.csv,\n"
+                    "forecast.csv, trend.png, summary.json and a self-contained index.html.")
+    p.add_argument("inputs", nargs="+", metavar="DIR|fit.json", help="xh-fit --batch output folders or fit.json files")
+    common.add_parameter_options(p)
+    common.add_output_options(p)
+    p.add_argument("--timestamp-from", default="auto", metavar="SOURCE",
+                   help="where each record's time comes from: auto (default), fleet[:COLUMN], column[:NAME], "
+                        "name[:REGEX] (see below)")
+    p.add_argument("--group-by", default="none", metavar="SOURCE",
+                   help="one series per machine/throw: none (default), dir, name:REGEX, fleet:COLUMN, column:NAME")
+    p.add_argument("--alarm", type=float, default=None, metavar="M",
+                   help="alarm level of d [m] (default: subsidence_alarm of the parameter set)")
+    p.add_argument("--danger", type=float, default=None, metavar="M",
+                   help="danger level of d [m] (default: subsidence_danger of the parameter set)")
+    p.add_argument("--horizon", type=float, default=DEFAULT_HORIZON / DAY, metavar="DAYS",
+                   help=f"forecast horizon after the latest record [days] (default {DEFAULT_HORIZON / DAY:g})")
+    p.add_argument("--no-robust", action="store_true",
+                   help="plain weighted least squares (no Huber down-weighting of outliers)")
+    p.add_argument("--dpi", type=float, default=120.0, help="PNG resolution (default 120)")
+    p.set_defaults(handler=_run_trend)
+
+
+def _run_trend(args) -> int:
+    import math
+
+    from ..errors import DataError
+    from ..estimation.series import GROUP_SOURCES, TIMESTAMP_SOURCES, parse_source, read_points, resolve
+    from ..io import prepare_output_dir
+    from ..reports.trend import DAY, build_trend_report, compute_trend
+
+    if not 30 <= args.dpi <= 400:
+        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 120)")
+    if not (math.isfinite(args.horizon) and args.horizon > 0):
+        raise UsageError(f"--horizon {args.horizon:g} must be a positive number of days", "e.g. --horizon 365")
+    ts_src = parse_source(args.timestamp_from, "--timestamp-from", TIMESTAMP_SOURCES)
+    grp_src = parse_source(args.group_by, "--group-by", GROUP_SOURCES)
+    params = common.resolve_parameters(args)
+    levels, sources = {}, {}
+    for name, given in (("alarm", args.alarm), ("danger", args.danger)):
+        if given is not None and not (math.isfinite(given) and given > 0):
+            raise UsageError(f"--{name} {given:g} must be a positive subsidence [m]", f"e.g. --{name} 3e-4")
+        levels[name] = given if given is not None else params.get(f"subsidence_{name}")
+        sources[name] = f"--{name}" if given is not None else f"parameter set {params.name!r}"
+    if levels["alarm"] is not None and levels["danger"] is not None and not levels["alarm"] < levels["danger"]:
+        raise UsageError(f"the alarm level {levels['alarm']:g} m must be below the danger level {levels['danger']:g} m",
+                         "give --alarm smaller than --danger")
+    if args.out is not None and Path(args.out).exists():
+        prepare_output_dir(args.out, force=args.force)  # fail fast on a file or a non-empty directory
+    points = resolve(read_points(args.inputs), ts_src, grp_src)
+    if not any(p.has_estimate and p.status == "ok" for p in points):
+        raise DataError(f"none of the {len(points)} fits has a converged, identifiable estimate of the subsidence "
+                        "(status ok)", "check fleet.csv's status column; refit the records that failed")
+    data = compute_trend(points, levels, sources, horizon=args.horizon * DAY, robust=not args.no_robust,
+                         inputs=args.inputs, timestamp_from=args.timestamp_from, group_by=args.group_by)
+    command = " ".join(["xh-report", *(sys.argv[1:] if args.argv is None else args.argv)])
+    report = build_trend_report(data, dpi=args.dpi, command=command)
+    out = prepare_output_dir(args.out, prefix="trend", force=args.force)
+    inputs = [Path(p.source.split(" row ")[0]) for p in points]
+    summary = report.write(out, protect=tuple(dict.fromkeys(inputs)))
+    log.info("wrote trend.csv, forecast.csv, trend.png, summary.json and index.html to %s", out)
+    parts = [f"{r['series'] or 'all'} {r['level']}: {r['text']}" for r in summary["forecasts"]]
+    line = (f"trend: {summary['fits_used']} of {summary['fits']} fits in {len(data.series)} series; "
+            + ("; ".join(parts) or "no level set") + f"; report in {out / 'index.html'}")
+    common.emit(args, summary, line)
+    if data.danger_exceeded:
+        log.warning("danger level exceeded: %s", ", ".join(data.danger_exceeded))
         return 1
     return 0
 

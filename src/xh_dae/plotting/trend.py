@@ -70,7 +70,7 @@ def plot_trend(series, levels: dict, scale: float = 1e3, unit: str = "mm", title
             ax.fill_between(xg, blo * scale, bhi * scale, color="tab:blue", alpha=0.15, lw=0,
                             label="trend, 95 % confidence band")
             ax.plot(xg, tr.value(grid) * scale, "-", color="tab:blue", lw=1.2)
-            ax.axvline(_dates(float(np.max(t[used])))[0], color="0.6", lw=0.8, ls=":")
+            ax.axvline(_dates(float(np.max(t[used])))[0], color="0.5", lw=0.9, ls=":", label="latest record")
             w = tr.robust_weights
             idx = np.flatnonzero(used)
             out = tr.outliers
@@ -94,20 +94,27 @@ def plot_trend(series, levels: dict, scale: float = 1e3, unit: str = "mm", title
             ax.axhline(level * scale, color=color, ls="--", lw=1.1, label=f"{name} level {level * scale:g} {unit}")
             f = next((f for f in s.forecasts if f.level_name == name), None)
             c = f.crossing if f is not None else None
-            if f is not None and f.status in ("forecast", "reached by the trend") and c is not None:
+            if f is not None and f.status == "exceeded":
+                ax.annotate(f"{name} level exceeded", (1.0, level * scale), xycoords=("axes fraction", "data"),
+                            xytext=(-4, 4), textcoords="offset points", ha="right", va="bottom", color=color,
+                            fontsize=10, fontweight="bold")
+            elif f is not None and f.status in ("forecast", "reached by the trend") and c is not None:
                 x0 = _dates(c.time)[0]
                 lo_t = c.lo if math.isfinite(c.lo) else c.time
                 hi_t = min(c.hi, f.horizon_end) if math.isfinite(c.hi) else f.horizon_end
                 ax.plot([_dates(lo_t)[0], _dates(hi_t)[0]], [level * scale] * 2, "-", color=color, lw=4, alpha=0.45,
                         solid_capstyle="butt")
                 ax.plot([x0], [level * scale], "v", color=color, ms=9, mec="k", mew=0.6)
-                ax.annotate(f"{name}: {_date(c.time)}", (x0, level * scale), xytext=(0, 9),
-                            textcoords="offset points", ha="center", va="bottom", color=color, fontsize=9,
+                span = (f"\n95 %: {_date(c.lo) if math.isfinite(c.lo) else 'open'} – "
+                        f"{_date(c.hi) if math.isfinite(c.hi) else 'no bound'}")
+                ax.annotate(f"{name}: {_date(c.time)}{span}", (x0, level * scale), xytext=(0, 9),
+                            textcoords="offset points", ha="center", va="bottom", color=color, fontsize=10,
                             fontweight="bold")
-        ax.set_ylabel(f"subsidence d [{unit}]")
+        ax.set_ylabel(f"subsidence d [{unit}]", fontsize=11)
+        ax.tick_params(labelsize=10)
         ax.grid(alpha=0.3)
-        ax.set_title(s.label, fontsize=10, loc="left")
-        ax.legend(fontsize=8, loc="upper left", framealpha=0.9)
+        ax.set_title(s.label, fontsize=11, loc="left")
+        ax.legend(fontsize=9, loc="upper left", framealpha=0.9)
         ax.set_ylim(bottom=0)
     ax = axes[-1, 0]
     ax.xaxis.set_major_locator(mdates.AutoDateLocator(minticks=5, maxticks=12))
@@ -115,7 +122,7 @@ def plot_trend(series, levels: dict, scale: float = 1e3, unit: str = "mm", title
     for lab in ax.get_xticklabels():
         lab.set_rotation(30)
         lab.set_ha("right")
-    ax.set_xlabel("record time [UTC]")
+    ax.set_xlabel("record time [UTC]", fontsize=11)
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
