@@ -142,7 +142,7 @@ def _times(n):
 
 
 def _run(argv, capsys):
-    rc = report_main(argv)
+    rc = report_main([*argv, "--dpi", "40"])  # small figures: the tests check the numbers and files
     return rc, capsys.readouterr()
 
 
@@ -267,3 +267,44 @@ def test_levels_are_not_model_inputs():
 
     with pytest.raises(ParameterError, match="must be below subsidence_danger"):
         p.updated(subsidence_alarm=6e-4)
+
+
+# ------------------------------------------------------------------------------ records with a timestamp
+def test_synth_timestamp_names_the_file_and_fills_the_column(tmp_path, capsys):
+    from pathlib import Path
+
+    from xh_dae.cli.synth import main as synth_main
+    from xh_dae.cli.synth import timestamped_path
+    from xh_dae.timestamps import sample_timestamps
+
+    assert timestamped_path(Path("r/c1_{timestamp}.csv"), T0) == Path("r/c1_20260115T080000Z.csv")
+    assert timestamped_path(Path("r/accel.csv"), T0) == Path("r/accel_20260115T080000Z.csv")
+    stamps = sample_timestamps(T0, [0.0, 1e-4, 0.25])
+    assert stamps == ["2026-01-15T08:00:00.000000Z", "2026-01-15T08:00:00.000100Z", "2026-01-15T08:00:00.250000Z"]
+    assert synth_main(["--timestamp", "15.01.2026", "--out", str(tmp_path / "a.csv")]) == 2  # before simulating
+    assert "ISO 8601" in capsys.readouterr().err
+
+
+def test_the_fit_loader_ignores_the_timestamp_column_and_the_batch_copies_it(tmp_path):
+    from xh_dae.estimation.batch import FileItem, _add_timestamps, fleet_table
+    from xh_dae.estimation.dataset import load_dataset
+    from xh_dae.timestamps import COLUMN, sample_timestamps
+
+    n = 400
+    t = np.arange(n) / 10_000.0
+    df = pd.DataFrame({"time [s]": t, "a_y3 [m/s^2]": np.sin(2 * np.pi * 50 * t), COLUMN: sample_timestamps(T0, t)})
+    path = tmp_path / "rec.csv"
+    df.to_csv(path, index=False)
+    data = load_dataset(path)  # the fast reader, a string column beside the numbers
+    np.testing.assert_allclose(data.channels["a_y3 [m/s^2]"], df["a_y3 [m/s^2]"], rtol=1e-12)
+    rows = [{"file": "rec.csv", "sha256": "", "status": "ok", "converged": True, "identifiable": True,
+             "estimates": {}, "chi2_reduced": 1.0, "wall_s": 1.0, "folder": "rec", "error": ""},
+            {"file": "old.csv", "sha256": "", "status": "bad data", "converged": False, "identifiable": False,
+             "estimates": {}, "chi2_reduced": np.nan, "wall_s": 1.0, "folder": "", "error": "x"}]
+    summaries = [{"dataset": {}}, None]
+    _add_timestamps([FileItem(0, "rec.csv", path.read_bytes(), "", "rec"), FileItem(1, "old.csv", b"t,a\n0,1\n", "", "")],
+                    rows, summaries)
+    assert summaries[0]["dataset"]["timestamp"] == "2026-01-15T08:00:00.000000Z" and "timestamp" not in rows[1]
+    table = fleet_table(rows)
+    assert list(table["timestamp [UTC]"]) == ["2026-01-15T08:00:00.000000Z", ""]
+    assert "timestamp [UTC]" not in fleet_table(rows[1:])  # fleets without timestamps are as before

@@ -8,7 +8,7 @@ with :attr:`XhError.exit_code`. The codes are documented in the README and in ``
 code  meaning
 ====  ==============================================================
 0     success
-1     finished, but not converged / a quality check failed
+1     finished, but not converged / a quality check failed / a danger level exceeded (trend)
 2     usage or parameter error (bad option, invalid parameter set)
 3     bad input data (malformed CSV, NaN, non-increasing time, ...)
 4     solver failure (IDAS error, no consistent initial values, ...)
@@ -25,7 +25,8 @@ EXIT_SOLVER = 4
 
 EXIT_CODES = {
     EXIT_OK: "success",
-    EXIT_NOT_CONVERGED: "finished but not converged, or a quality check failed",
+    EXIT_NOT_CONVERGED: "finished but not converged, a quality check failed, or a danger level is exceeded "
+                        "(xh-report trend)",
     EXIT_USAGE: "usage or parameter error",
     EXIT_DATA: "bad input data",
     EXIT_SOLVER: "solver failure",
