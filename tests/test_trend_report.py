@@ -308,3 +308,19 @@ def test_the_fit_loader_ignores_the_timestamp_column_and_the_batch_copies_it(tmp
     table = fleet_table(rows)
     assert list(table["timestamp [UTC]"]) == ["2026-01-15T08:00:00.000000Z", ""]
     assert "timestamp [UTC]" not in fleet_table(rows[1:])  # fleets without timestamps are as before
+
+
+def test_forecast_statuses():
+    """The status rule of analysis.trend.forecast on a line 0.1 mm + 0.3 mm/year (made-up points)."""
+    from xh_dae.analysis.trend import forecast
+
+    t, y, s = made_up_points()
+    tr = fit_trend(t, y, s)
+    last = t[-1]
+    reach_5 = tr.crossing(5e-4).time  # ~1.33 years after T0, ~0.75 years after the last point
+    assert forecast(tr, "danger", 5e-4, last, y[-1], 365 * DAY).status == "forecast"
+    assert forecast(tr, "danger", 5e-4, last, y[-1], 100 * DAY).status == "not reached within the horizon"
+    assert forecast(tr, "alarm", 2e-4, last, y[-1], 365 * DAY).status == "exceeded"  # latest 0.27 mm
+    assert forecast(tr, "alarm", 2e-4, last, 1.9e-4, 365 * DAY).status == "reached by the trend"
+    assert forecast(None, "alarm", 5e-4, last, y[-1], 365 * DAY).status == "no trend"
+    assert last < reach_5 < last + 365 * DAY

@@ -190,7 +190,7 @@ def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 100)
     ValueError
         Fewer than 3 points, non-finite values, a non-positive standard error, or all times equal.
     """
-    from scipy import stats
+    from ..estimation.result import t_quantile
 
     t = np.asarray(times, dtype=float)
     y = np.asarray(values, dtype=float)
@@ -240,7 +240,7 @@ def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 100)
     phi = max(1.0, phi_raw)
     to_seconds = np.diag([1.0, 1.0 / span])  # (a, b per span) -> (a, b per second)
     cov = to_seconds @ (phi * np.linalg.inv((X * (w * h)[:, None]).T @ X)) @ to_seconds
-    q = float(stats.t.ppf(0.975, dof))
+    q = t_quantile(dof)
     return TrendFit(t_ref, float(coef[0]), float(coef[1]) / span, cov, phi, phi_raw, q, t, y, s, h, z, scale, it)
 
 
