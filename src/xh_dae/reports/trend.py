@@ -292,29 +292,28 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
     items = []
     for s in data.series:
         last = s.latest
+        who = f"{s.label}: " if len(data.series) > 1 else ""
         if last is None:
-            items.append(f"{s.label}: no usable fit (status ok with an estimate and a time).")
+            items.append(f"{who}no usable fit (status ok with an estimate and a time).")
             continue
-        state = "below every level"
         above = [f.level_name for f in s.forecasts if f.status == "exceeded"]
-        if above:
-            state = "at or above the " + " and ".join(above) + " level"
-        txt = f"{s.label}: latest d = {_mm(last.value)} mm on {_date(last.time)} ({state})."
+        state = ("at or above the " + " and ".join(above) + " level") if above else "below every level"
+        items.append(f"{who}latest d = {_mm(last.value)} mm on {_date(last.time)}, {state}.")
         if s.trend is not None:
             tr = s.trend
-            txt += (f" Trend {tr.slope * YEAR * 1e3:+.3f} ± {tr.quantile * tr.slope_stderr * YEAR * 1e3:.3f} mm/year "
-                    f"(95 %) from {int(s.used.sum())} fits")
+            txt = (f"{who}trend {tr.slope * YEAR * 1e3:+.3f} ± {tr.quantile * tr.slope_stderr * YEAR * 1e3:.3f} "
+                   f"mm/year (95 %) from {int(s.used.sum())} fits")
             n_out = int(tr.outliers.sum())
             txt += f", {n_out} outlier(s) down-weighted." if n_out else "."
             if tr.phi > 1:
                 txt += (f" The fits scatter about the line {math.sqrt(tr.phi):.2g} times more than their own "
                         "intervals say; the trend's intervals are widened by that factor.")
         else:
-            txt += f" No trend: {s.note}."
-        for r in (r for r in frows if r["series"] == s.name):
-            txt += f" {r['level'].capitalize()} ({r['level_m'] * 1e3:g} mm): {r['text']}"
-            txt += f" (95 %: {r['interval_text']})." if r["interval_text"] != "–" else "."
+            txt = f"{who}no trend: {s.note}."
         items.append(txt)
+        for r in (r for r in frows if r["series"] == s.name):
+            txt = f"{who}{r['level']} level ({r['level_m'] * 1e3:g} mm): {r['text']}"
+            items.append(txt + (f" (95 %: {r['interval_text']})." if r["interval_text"] != "–" else "."))
     rep.bullets(items)
     if data.danger_exceeded:
         rep.paragraph("DANGER: the latest fit of " + ", ".join(data.danger_exceeded) + " is at or above the danger "
