@@ -358,9 +358,11 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
                                                         "weighted χ²/(n−2)": "{:.3g}", "robust scale s [σ]": "{:.3g}"})
     # -------------------------------------------------------------- points
     rep.heading("Fits", id="fits")
+    rep.paragraph("Every fit read, in time order per series (file names without their folders; trend.csv has the "
+                  "full paths). z is the standardized residual of the robust trend fit.")
     table = points_table(data)
     rep.table([{"series": r["series"] or "all", "time [UTC]": r["timestamp [UTC]"][:16].replace("T", " "),
-                "file": r["file"],
+                "file": r["file"].replace("\\", "/").rsplit("/", 1)[-1],
                 "status": r["status"], "used": "yes" if r["used"] else "no",
                 "d [mm]": r["subsidence [m]"] * 1e3, "95 % lo [mm]": r["subsidence ci95 lo [m]"] * 1e3,
                 "95 % hi [mm]": r["subsidence ci95 hi [m]"] * 1e3, "robust weight": r["robust weight [-]"],
