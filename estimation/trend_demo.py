@@ -20,9 +20,11 @@ Steps (every one a command a user can type; they run in this process):
 ``OUT`` (default ``reports/trend``) also gets ``truth.csv`` (each record's true d) and
 ``README.md`` (how it was made, the forecast beside the truth's own crossing dates).
 
-Usage (from the repository root; about 10–20 minutes on 2 cores)::
+Usage (from the repository root; the twelve fits take about 5 minutes on 2 idle cores, 32 minutes
+on the busy machine the committed report was made on)::
 
     nice python estimation/trend_demo.py [--work xh_out/trend_demo] [--out reports/trend] [--workers 2]
+    python estimation/trend_demo.py --report-only   # redraw reports/trend from the fits in --work
 """
 
 from __future__ import annotations
@@ -32,7 +34,6 @@ import datetime as dt
 import json
 import logging
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -86,15 +87,21 @@ def main(argv=None) -> int:
     ap.add_argument("--work", default="xh_out/trend_demo", help="records and fits (default xh_out/trend_demo)")
     ap.add_argument("--out", default="reports/trend", help="the trend report (default reports/trend)")
     ap.add_argument("--workers", type=int, default=2, help="Dask workers of the batch fit (default 2)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="skip steps 1-2: redraw the report from the fits already in WORK/fits")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     work, out = Path(args.work), Path(args.out)
     records, fits = work / "records", work / "fits"
-    for p in (records, fits):
-        if p.exists() and any(p.iterdir()):
-            print(f"trend_demo: {p} is not empty; remove it or give another --work", file=sys.stderr)
+    if args.report_only:
+        if not (fits / "fleet.json").is_file():
+            print(f"trend_demo: --report-only needs the fits in {fits}; run without it first", file=sys.stderr)
             return 2
-    t0 = time.perf_counter()
+    else:
+        for p in (records, fits):
+            if p.exists() and any(p.iterdir()):
+                print(f"trend_demo: {p} is not empty; remove it or give another --work", file=sys.stderr)
+                return 2
     truth = truth_table()
     commands = []
     for row in truth.itertuples(index=False):
@@ -102,26 +109,27 @@ def main(argv=None) -> int:
                   "--seed", str(row[5]), "--timestamp", row[0], "--out", str(records / "c1-throw1_{timestamp}.csv"),
                   "-q"]
         commands.append("xh-synth " + " ".join(argv_s))
-        rc = cli_synth.main(argv_s)
-        if rc:
-            return rc
-    t_synth = time.perf_counter() - t0
+        if not args.report_only:
+            rc = cli_synth.main(argv_s)
+            if rc:
+                return rc
     fit_argv = ["--batch", str(records / "*.csv"), "--out", str(fits), "--workers", str(args.workers), "-q"]
     commands.append("xh-fit " + " ".join(fit_argv))
-    rc_fit = cli_fit.main(fit_argv)
-    t_fit = time.perf_counter() - t0 - t_synth
-    log.info("batch fit exit code %d after %.0f s", rc_fit, t_fit)
+    if not args.report_only:
+        rc = cli_fit.main(fit_argv)
+        log.info("batch fit exit code %d", rc)
+    fleet = json.loads((fits / "fleet.json").read_text())
     rep_argv = ["trend", str(fits), "--out", str(out), "--force", "--json"]
     commands.append("xh-report " + " ".join(rep_argv))
     rc_trend = cli_report.main(rep_argv)
     summary = json.loads((out / "summary.json").read_text())
     write_csv(out / "truth.csv", truth, float_format="%.9g")
-    write_text(out / "README.md", readme(summary, commands, rc_fit, rc_trend, t_synth, t_fit))
+    write_text(out / "README.md", readme(summary, commands, fleet, rc_trend))
     log.info("trend report exit code %d; wrote %s", rc_trend, out)
     return 0
 
 
-def readme(summary: dict, commands: list[str], rc_fit: int, rc_trend: int, t_synth: float, t_fit: float) -> str:
+def readme(summary: dict, commands: list[str], fleet: dict, rc_trend: int) -> str:
     """``README.md`` of the committed demo report: how it was made and the forecast beside the truth."""
     lines = ["# Subsidence trend demo (`estimation/trend_demo.py`)", "",
              "Twelve monthly synthetic records of one throw (default parameter set), true subsidence growing",
@@ -130,8 +138,9 @@ def readme(summary: dict, commands: list[str], rc_fit: int, rc_trend: int, t_syn
              "`xh-fit --batch` on 2 Dask workers, then `xh-report trend`. Open [`index.html`](index.html).", "",
              "Made by `nice python estimation/trend_demo.py` (from the repository root), which ran:", "", "```"]
     lines += [commands[0], "... (one xh-synth per month, see truth.csv)", *commands[-2:], "```", "",
-              f"Exit codes: batch fit {rc_fit}, trend report {rc_trend}. Wall time: records {t_synth:.0f} s, "
-              f"fits {t_fit:.0f} s.", "",
+              f"Batch fit: exit code {fleet['exit_code']}, statuses {fleet['counts']}, {fleet['wall_time_s']:.0f} s wall "
+              f"on {fleet['runner'].get('workers', '?')} Dask workers (2 shared cores). Trend report: exit code "
+              f"{rc_trend}.", "",
               "To redraw the report from the fits: `xh-report trend xh_out/trend_demo/fits --out reports/trend "
               "--force`.", "", "| level | level [mm] | forecast (trend) | 95 % interval | truth's line reaches it |",
               "|---|---|---|---|---|"]

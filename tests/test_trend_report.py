@@ -34,9 +34,10 @@ DAY = 86400.0
 T0 = dt.datetime(2026, 1, 15, 8, tzinfo=dt.timezone.utc).timestamp()
 
 
-def closed_form(t, y, s, level):
-    """Weighted least squares by the weighted sums, and the band crossing of ``level``."""
-    w = 1 / s ** 2
+def closed_form(t, y, s, level, sb=0.0):
+    """Weighted least squares by the weighted sums (weights 1/(s^2 + sb^2)), and the band crossing
+    of ``level``."""
+    w = 1 / (s ** 2 + sb ** 2)
     tau = t - t.min()
     S, St, Sy, Stt, Sty = w.sum(), (w * tau).sum(), (w * y).sum(), (w * tau ** 2).sum(), (w * tau * y).sum()
     delta = S * Stt - St ** 2
@@ -67,7 +68,7 @@ def test_forecast_matches_the_closed_form_of_a_weighted_linear_fit():
     for robust in (False, True):
         tr = fit_trend(t, y, s, robust=robust)
         # the residuals are within Huber's 1.345 robust scales: no down-weighting, the closed form holds
-        assert np.all(tr.robust_weights == 1.0)
+        assert np.all(tr.robust_weights == 1.0) and tr.between == 0.0
         assert tr.slope == pytest.approx(ref["b"], rel=1e-9)
         assert tr.intercept == pytest.approx(ref["a"], rel=1e-9)
         assert tr.phi == pytest.approx(ref["phi"], rel=1e-9)
@@ -79,13 +80,23 @@ def test_forecast_matches_the_closed_form_of_a_weighted_linear_fit():
         assert c.lo < c.time < c.hi
 
 
-def test_variance_factor_widens_but_never_narrows():
+def test_between_record_scatter_and_variance_factor():
     t, y, s = made_up_points(scatter=0.0 * made_up_points()[2])  # points exactly on the line
     tr = fit_trend(t, y, s, robust=False)
-    assert tr.phi == 1.0 and tr.phi_raw < 1e-12
-    t, y, s = made_up_points(scatter=5 * made_up_points()[2] * (-1) ** np.arange(8))  # 5 sigma scatter
-    tr = fit_trend(t, y, s, robust=False)
-    assert tr.phi == pytest.approx(closed_form(t, y, s, 5e-4)["phi"], rel=1e-9) and tr.phi > 10
+    assert tr.phi == 1.0 and tr.phi_raw < 1e-12 and tr.between == 0.0  # never narrowed below the fits'
+    # a 5 um scatter about the line, far beyond the fits' 0.02-0.04 um standard errors (as under model error)
+    rng = np.random.default_rng(7)
+    t, y, s = made_up_points(n=12, scatter=5e-6 * rng.standard_normal(12))
+    s = s / 100
+    for robust in (False, True):
+        tr = fit_trend(t, y, s, robust=robust)
+        assert 2e-6 < tr.between < 1e-5
+        ref = closed_form(t, y, s, 5e-4, sb=tr.between)  # the returned s_b is a fixed point:
+        if not robust or np.all(tr.robust_weights == 1.0):
+            assert tr.slope == pytest.approx(ref["b"], rel=1e-9) and tr.phi == pytest.approx(ref["phi"], rel=1e-9)
+        # the standardized residuals' scaled median absolute value is 1 at the returned s_b
+        z = (y - tr.value(t)) / np.sqrt(s ** 2 + tr.between ** 2)
+        assert 1.482602218505602 * np.median(np.abs(z)) == pytest.approx(1.0, rel=1e-8)
 
 
 def test_a_planted_outlier_is_down_weighted():

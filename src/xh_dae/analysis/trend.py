@@ -5,28 +5,37 @@ Model
 The fitted subsidence :math:`y_i` of the record taken at time :math:`t_i` (POSIX seconds) is
 
 .. math::  y_i = a + b\,\tau_i + e_i, \qquad \tau_i = t_i - t_\mathrm{ref}, \qquad
-           e_i \sim N(0,\ \varphi\,\sigma_i^2),
+           e_i \sim N(0,\ \varphi\,(\sigma_i^2 + s_b^2)),
 
 linear in time, :math:`t_\mathrm{ref}` the first record's time, :math:`\sigma_i` the fit's standard
 error (from its 95 % interval, :math:`\sigma_i = (\mathrm{hi}_i - \mathrm{lo}_i)/(2 \cdot 1.96)`, so
-that a widened sandwich interval weighs less), and :math:`\varphi \ge 1` a common variance factor:
-the fits' own intervals are a lower bound on their error (they are too narrow under model error),
-so the scatter about the line may widen them but never narrow them.
+that a widened sandwich interval weighs less), :math:`s_b` a *between-record scatter* common to all
+records (the wear's own wander from the line, and the fits' model error, which their intervals do
+not hold: under model error they are far too narrow, 0.01–1 % of d), and :math:`\varphi \ge 1` a
+variance factor that may widen the intervals, never narrow them. Without :math:`s_b` the weights
+:math:`1/\sigma_i^2` of fits with intervals of 0.01 µm and 1 µm would differ ten-thousandfold for
+records that are, in fact, about equally good; with it a fit weighs by its own variance where that is
+larger than the common scatter.
 
 Estimation (:func:`fit_trend`)
 ------------------------------
-1. Weights :math:`w_i = 1/\sigma_i^2`; weighted least squares for :math:`(a, b)`
-   (``numpy.linalg.lstsq`` on the rows scaled by :math:`\sqrt{w_i h_i}`).
-2. Robustness by Huber IRLS: standardized residuals :math:`z_i = r_i \sqrt{w_i} / s` with the robust
-   scale :math:`s = \max(1,\ 1.4826\ \mathrm{median}_i |r_i \sqrt{w_i}|)`, Huber weights
-   :math:`h_i = \min(1, c/|z_i|)`, :math:`c = 1.345` (95 % efficiency for normal errors); repeat 1–2
-   until the weights change by less than 1e-10. Points with :math:`|z_i| > 3` are flagged as outliers.
-3. :math:`\hat\varphi = \max\left(1,\ \sum_i w_i h_i r_i^2 / (n - 2)\right)`, covariance of
+1. Weights :math:`w_i = 1/(\sigma_i^2 + s_b^2)` (first :math:`s_b = 0`); weighted least squares for
+   :math:`(a, b)` with weights :math:`w_i h_i` (``numpy.linalg.lstsq`` on scaled time and the rows
+   scaled by :math:`\sqrt{w_i h_i}`); residuals :math:`r_i`.
+2. :math:`s_b` robustly: the smallest :math:`s_b \ge 0` with
+   :math:`1.4826\ \mathrm{median}_i\, |r_i| / \sqrt{\sigma_i^2 + s_b^2} \le 1` (the standardized
+   residuals' median absolute deviation is that of a standard normal; ``scipy.optimize.brentq``), so
+   that outliers do not inflate it.
+3. Robustness by Huber IRLS: standardized residuals :math:`z_i = r_i \sqrt{w_i}`, Huber weights
+   :math:`h_i = \min(1, c/|z_i|)`, :math:`c = 1.345` (95 % efficiency for normal errors). Repeat 1–3
+   until the weights and :math:`s_b` change by less than 1e-10 (relative). Points with
+   :math:`|z_i| > 3` are flagged as outliers. ``robust=False`` keeps every :math:`h_i = 1`.
+4. :math:`\hat\varphi = \max\left(1,\ \sum_i w_i h_i r_i^2 / (n - 2)\right)`, covariance of
    :math:`(a, b)`: :math:`V = \hat\varphi\,(X^\top W H X)^{-1}`; intervals use Student's
    :math:`t_{n-2}` 0.975 quantile :math:`q`. Needs :math:`n \ge 3` records.
 
-Without outliers (every :math:`h_i = 1`) this is the closed form of a weighted linear fit:
-:math:`\Delta = S S_{\tau\tau} - S_\tau^2`, :math:`b = (S S_{\tau y} - S_\tau S_y)/\Delta`,
+With every :math:`h_i = 1` and the scatter :math:`s_b` fixed, this is the closed form of a weighted
+linear fit: :math:`\Delta = S S_{\tau\tau} - S_\tau^2`, :math:`b = (S S_{\tau y} - S_\tau S_y)/\Delta`,
 :math:`a = (S_{\tau\tau} S_y - S_\tau S_{\tau y})/\Delta`, :math:`V_{aa} = \hat\varphi S_{\tau\tau}/\Delta`,
 :math:`V_{bb} = \hat\varphi S/\Delta`, :math:`V_{ab} = -\hat\varphi S_\tau/\Delta` with the weighted sums
 :math:`S = \sum w_i`, :math:`S_\tau = \sum w_i \tau_i`, ... .
@@ -59,7 +68,7 @@ import numpy as np
 HUBER_C = 1.345
 #: standardized residual above which a point is flagged as an outlier
 OUTLIER_Z = 3.0
-#: 1 / Phi^-1(3/4): the median absolute deviation of a standard normal sample times this is 1
+#: 1 / Phi^-1(3/4): the median absolute value of a standard normal sample times this is 1
 MAD_TO_SIGMA = 1.482602218505602
 #: the normal 0.975 quantile: a fit's 95 % interval is +-1.96 of its standard error
 Z95 = 1.959963984540054
@@ -95,7 +104,8 @@ class Crossing:
 
 @dataclass(frozen=True)
 class TrendFit:
-    """A robust weighted linear trend (module doc); times are POSIX seconds, values metres."""
+    """A robust weighted linear trend (module doc); times are POSIX seconds, values metres,
+    ``between`` the between-record scatter s_b [m], ``phi`` the variance factor."""
 
     t_ref: float
     intercept: float
@@ -109,7 +119,7 @@ class TrendFit:
     sigma: np.ndarray
     robust_weights: np.ndarray
     standardized: np.ndarray
-    scale: float
+    between: float
     iterations: int
 
     @property
@@ -169,7 +179,24 @@ class TrendFit:
         return Crossing(level, t_star, -math.inf, self.t_ref + r1, False)
 
 
-def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 100) -> TrendFit:
+def between_scatter(residuals, sigma) -> float:
+    """The between-record scatter s_b of step 2 of the module doc [m] (0 when the fits' own errors
+    explain the residuals)."""
+    from scipy.optimize import brentq
+
+    r = np.abs(np.asarray(residuals, dtype=float))
+    s2 = np.asarray(sigma, dtype=float) ** 2
+
+    def excess(sb2: float) -> float:
+        return MAD_TO_SIGMA * float(np.median(r / np.sqrt(s2 + sb2))) - 1.0
+
+    if excess(0.0) <= 0.0:
+        return 0.0
+    hi = (MAD_TO_SIGMA * float(r.max())) ** 2  # there every standardized residual is <= 1/1.4826
+    return math.sqrt(brentq(excess, 0.0, hi, xtol=1e-30, rtol=1e-13))
+
+
+def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 200) -> TrendFit:
     """Fit the robust weighted linear trend of the module doc.
 
     Parameters
@@ -181,9 +208,9 @@ def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 100)
     sigma
         Their standard errors [m] (> 0; :func:`sigma_from_ci95`).
     robust
-        Huber IRLS (default); ``False``: plain weighted least squares (every ``h_i = 1``).
+        Huber IRLS (default); ``False``: every ``h_i = 1`` (the scatter s_b is still estimated).
     max_iter
-        Cap on the IRLS iterations.
+        Cap on the iterations.
 
     Raises
     ------
@@ -208,40 +235,35 @@ def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 100)
     t_ref = float(t.min())
     span = float(np.ptp(t))
     u = (t - t_ref) / span  # time scaled to [0, 1]: a well-conditioned design (seconds would square 1e7)
-    w = 1.0 / s ** 2
     X = np.column_stack([np.ones_like(u), u])
     h = np.ones_like(y)
-    coef = np.zeros(2)
-    z = np.zeros_like(y)
-    scale = 1.0
+    sb = 0.0
     it = 0
     for it in range(1, max_iter + 1):
+        w = 1.0 / (s ** 2 + sb ** 2)
         sw = np.sqrt(w * h)
         coef = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
-        x = (y - X @ coef) * np.sqrt(w)
-        scale = max(1.0, MAD_TO_SIGMA * float(np.median(np.abs(x))))
-        z = x / scale
-        if not robust:
-            break
-        h_new = np.minimum(1.0, HUBER_C / np.maximum(np.abs(z), 1e-300))
-        done = float(np.max(np.abs(h_new - h))) < 1e-10
-        h = h_new
+        r = y - X @ coef
+        sb_new = between_scatter(r, s)
+        z = r / np.sqrt(s ** 2 + sb_new ** 2)
+        h_new = np.minimum(1.0, HUBER_C / np.maximum(np.abs(z), 1e-300)) if robust else h
+        done = (float(np.max(np.abs(h_new - h))) < 1e-10
+                and abs(sb_new - sb) <= 1e-10 * max(sb_new, float(np.min(s))))
+        h, sb = h_new, sb_new
         if done:
             break
-    if robust:  # the line and scale of the final weights
-        sw = np.sqrt(w * h)
-        coef = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
-        x = (y - X @ coef) * np.sqrt(w)
-        scale = max(1.0, MAD_TO_SIGMA * float(np.median(np.abs(x))))
-        z = x / scale
+    w = 1.0 / (s ** 2 + sb ** 2)  # the line, residuals and covariance of the final weights
+    sw = np.sqrt(w * h)
+    coef = np.linalg.lstsq(X * sw[:, None], y * sw, rcond=None)[0]
     r = y - X @ coef
+    z = r * np.sqrt(w)
     dof = t.size - 2
     phi_raw = float(np.sum(w * h * r ** 2) / dof)
     phi = max(1.0, phi_raw)
     to_seconds = np.diag([1.0, 1.0 / span])  # (a, b per span) -> (a, b per second)
     cov = to_seconds @ (phi * np.linalg.inv((X * (w * h)[:, None]).T @ X)) @ to_seconds
-    q = t_quantile(dof)
-    return TrendFit(t_ref, float(coef[0]), float(coef[1]) / span, cov, phi, phi_raw, q, t, y, s, h, z, scale, it)
+    return TrendFit(t_ref, float(coef[0]), float(coef[1]) / span, cov, phi, phi_raw, t_quantile(dof), t, y, s, h, z,
+                    sb, it)
 
 
 #: forecast statuses of a level (:func:`forecast`)

@@ -305,9 +305,9 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
                    f"mm/year (95 %) from {int(s.used.sum())} fits")
             n_out = int(tr.outliers.sum())
             txt += f", {n_out} outlier(s) down-weighted." if n_out else "."
-            if tr.phi > 1:
-                txt += (f" The fits scatter about the line {math.sqrt(tr.phi):.2g} times more than their own "
-                        "intervals say; the trend's intervals are widened by that factor.")
+            if tr.between > 0:
+                txt += (f" The fits scatter about the line by {tr.between * 1e6:.3g} µm beyond their own intervals "
+                        "(between-record scatter s_b, added to every fit's variance).")
         else:
             txt = f"{who}no trend: {s.note}."
         items.append(txt)
@@ -351,11 +351,11 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
                      "d at latest, trend [mm]": float(tr.value(s.latest.time)) * 1e3 if tr else None,
                      "variance factor φ": tr.phi if tr else None,
                      "weighted χ²/(n−2)": tr.phi_raw if tr else None,
-                     "robust scale s [σ]": tr.scale if tr else None,
+                     "between-record scatter s_b [µm]": tr.between * 1e6 if tr else None,
                      "outliers": int(tr.outliers.sum()) if tr else None, "note": s.note})
     rep.table(rows, caption="Trend per series", formats={"slope [mm/year]": "{:+.4f}", "slope 95 % ± [mm/year]": "{:.4f}",
                                                         "d at latest, trend [mm]": "{:.4f}", "variance factor φ": "{:.3g}",
-                                                        "weighted χ²/(n−2)": "{:.3g}", "robust scale s [σ]": "{:.3g}"})
+                                                        "weighted χ²/(n−2)": "{:.3g}", "between-record scatter s_b [µm]": "{:.3g}"})
     # -------------------------------------------------------------- points
     rep.heading("Fits", id="fits")
     rep.paragraph("Every fit read, in time order per series (file names without their folders; trend.csv has the "
@@ -373,12 +373,13 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
     # -------------------------------------------------------------- method
     rep.heading("Method", id="method")
     rep.bullets([
-        "Model: d_i = a + b (t_i − t_0) + e_i, linear in time, with e_i normal of variance φ σ_i²; σ_i is the fit's "
-        "standard error taken from its 95 % interval, σ_i = (hi − lo)/(2·1.96), and φ ≥ 1 a common variance factor "
-        "(the fits' intervals are too narrow under model error, so the scatter about the line may widen them, "
-        "never narrow them).",
-        "Weights w_i = 1/σ_i²; robust to outliers by Huber IRLS: standardized residuals z_i = r_i √w_i / s with "
-        "s = max(1, 1.4826 · median |r_i √w_i|), Huber weights min(1, 1.345/|z_i|); fits with |z_i| > 3 are "
+        "Model: d_i = a + b (t_i − t_0) + e_i, linear in time, with e_i normal of variance φ (σ_i² + s_b²); σ_i is "
+        "the fit's standard error taken from its 95 % interval, σ_i = (hi − lo)/(2·1.96); s_b a between-record "
+        "scatter common to all records (the wear's wander from the line and the fits' model error, which their "
+        "intervals do not hold); φ ≥ 1 a variance factor that may widen the intervals, never narrow them.",
+        "Weights w_i = 1/(σ_i² + s_b²). s_b is the smallest value ≥ 0 for which the standardized residuals "
+        "z_i = r_i √w_i have 1.4826 · median |z_i| ≤ 1 (a robust scale: outliers do not inflate it). Robust to "
+        "outliers by Huber IRLS: weights h_i = min(1, 1.345/|z_i|), iterated with s_b; fits with |z_i| > 3 are "
         "flagged as outliers. φ = max(1, Σ w_i h_i r_i² / (n − 2)); intervals with Student's t, n − 2 degrees "
         "of freedom. Only fits with status ok are used; a trend needs 3 of them.",
         "Forecast: the line reaches level L at t = t_0 + (L − a)/b. Its 95 % interval is where the line's 95 % "
@@ -406,7 +407,7 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
                         "slope_m_per_s": s.trend.slope, "slope_mm_per_year": s.trend.slope * YEAR * 1e3,
                         "cov": s.trend.cov.tolist(), "variance_factor": s.trend.phi,
                         "weighted_chi2_per_dof": s.trend.phi_raw, "t_quantile": s.trend.quantile,
-                        "robust_scale": s.trend.scale, "iterations": s.trend.iterations,
+                        "between_scatter_m": s.trend.between, "iterations": s.trend.iterations,
                         "outliers": int(s.trend.outliers.sum())}} for s in data.series],
         "forecasts": frows, "outputs": ["trend.csv", "forecast.csv", "trend.png", "summary.json", "index.html"]}
     to_json(summary)  # fail here, not half-way through writing, if something is not serialisable
