@@ -304,7 +304,9 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
             txt = (f"{who}trend {tr.slope * YEAR * 1e3:+.3f} ± {tr.quantile * tr.slope_stderr * YEAR * 1e3:.3f} "
                    f"mm/year (95 %) from {int(s.used.sum())} fits")
             n_out = int(tr.outliers.sum())
-            txt += f", {n_out} outlier(s) down-weighted." if n_out else "."
+            used_pts = [p for p, u in zip(s.points, s.used) if u]
+            when = ", ".join(_date(p.time) for p, o in zip(used_pts, tr.outliers) if o)
+            txt += f", {n_out} outlier(s) down-weighted ({when})." if n_out else "."
             if tr.between > 0:
                 txt += (f" The fits scatter about the line by {tr.between * 1e6:.3g} µm beyond their own intervals "
                         "(between-record scatter s_b, added to every fit's variance).")
@@ -340,7 +342,7 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
     rep.heading("Forecast", id="forecast")
     rep.table([{"series": r["series"] or "all", "level": r["level"], "level [mm]": r["level_m"] * 1e3,
                 "latest d [mm]": r["latest_m"] * 1e3, "status": r["status"], "date reached": r["text"],
-                "95 % interval": r["interval_text"]} for r in frows] or [{"forecast": "no level set"}],
+                "95 % interval": r["interval_text"].replace("-", "\u2011")} for r in frows] or [{"forecast": "no level set"}],
               formats={"level [mm]": "{:.3f}", "latest d [mm]": "{:.3f}"})
     rows = []
     for s in data.series:
@@ -350,26 +352,31 @@ def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = 
                      "slope 95 % ± [mm/year]": tr.quantile * tr.slope_stderr * YEAR * 1e3 if tr else None,
                      "d at latest, trend [mm]": float(tr.value(s.latest.time)) * 1e3 if tr else None,
                      "variance factor φ": tr.phi if tr else None,
-                     "weighted χ²/(n−2)": tr.phi_raw if tr else None,
                      "between-record scatter s_b [µm]": tr.between * 1e6 if tr else None,
                      "outliers": int(tr.outliers.sum()) if tr else None, "note": s.note})
     rep.table(rows, caption="Trend per series", formats={"slope [mm/year]": "{:+.4f}", "slope 95 % ± [mm/year]": "{:.4f}",
                                                         "d at latest, trend [mm]": "{:.4f}", "variance factor φ": "{:.3g}",
-                                                        "weighted χ²/(n−2)": "{:.3g}", "between-record scatter s_b [µm]": "{:.3g}"})
+                                                        "between-record scatter s_b [µm]": "{:.3g}"})
     # -------------------------------------------------------------- points
     rep.heading("Fits", id="fits")
     rep.paragraph("Every fit read, in time order per series (file names without their folders; trend.csv has the "
                   "full paths). z is the standardized residual of the robust trend fit.")
     table = points_table(data)
-    rep.table([{"series": r["series"] or "all", "time [UTC]": r["timestamp [UTC]"][:16].replace("T", " "),
-                "file": r["file"].replace("\\", "/").rsplit("/", 1)[-1],
-                "status": r["status"], "used": "yes" if r["used"] else "no",
-                "d [mm]": r["subsidence [m]"] * 1e3, "95 % lo [mm]": r["subsidence ci95 lo [m]"] * 1e3,
-                "95 % hi [mm]": r["subsidence ci95 hi [m]"] * 1e3, "robust weight": r["robust weight [-]"],
-                "z": r["standardized residual [-]"], "outlier": "yes" if r["outlier"] else ""}
-               for r in table.to_dict("records")],
-              formats={"d [mm]": "{:.4f}", "95 % lo [mm]": "{:.4f}", "95 % hi [mm]": "{:.4f}",
-                       "robust weight": "{:.3f}", "z": "{:+.2f}"})
+    def unbroken(text: str) -> str:  # no line breaks inside a date or a file name (non-breaking hyphen, space)
+        return text.replace("-", "\u2011").replace(" ", "\u00a0")
+
+    fit_rows = []
+    for r in table.to_dict("records"):
+        row = {"series": r["series"] or "all"} if len(data.series) > 1 else {}
+        row.update({"time [UTC]": unbroken(r["timestamp [UTC]"][:16].replace("T", " ")),
+                    "file": unbroken(r["file"].replace("\\", "/").rsplit("/", 1)[-1]),
+                    "status": r["status"], "used": "yes" if r["used"] else "no",
+                    "d [mm]": r["subsidence [m]"] * 1e3, "95 % lo [mm]": r["subsidence ci95 lo [m]"] * 1e3,
+                    "95 % hi [mm]": r["subsidence ci95 hi [m]"] * 1e3, "robust weight": r["robust weight [-]"],
+                    "z": r["standardized residual [-]"], "outlier": "yes" if r["outlier"] else ""})
+        fit_rows.append(row)
+    rep.table(fit_rows, formats={"d [mm]": "{:.4f}", "95 % lo [mm]": "{:.4f}", "95 % hi [mm]": "{:.4f}",
+                                 "robust weight": "{:.3f}", "z": "{:+.2f}"})
     # -------------------------------------------------------------- method
     rep.heading("Method", id="method")
     rep.bullets([
