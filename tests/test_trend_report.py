@@ -294,6 +294,9 @@ def test_synth_timestamp_names_the_file_and_fills_the_column(tmp_path, capsys):
     assert stamps == ["2026-01-15T08:00:00.000000Z", "2026-01-15T08:00:00.000100Z", "2026-01-15T08:00:00.250000Z"]
     assert synth_main(["--timestamp", "15.01.2026", "--out", str(tmp_path / "a.csv")]) == 2  # before simulating
     assert "ISO 8601" in capsys.readouterr().err
+    assert synth_main(["--out", str(tmp_path / "a_{timestamp}.csv")]) == 2
+    assert "no --timestamp" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing written
 
 
 def test_the_fit_loader_ignores_the_timestamp_column_and_the_batch_copies_it(tmp_path):

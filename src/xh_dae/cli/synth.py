@@ -120,6 +120,9 @@ def _run(args) -> int:
 
     out = Path(args.out)
     start_time = None
+    if "{timestamp}" in out.name and args.timestamp is None:
+        raise UsageError(f"--out {out} has a {{timestamp}} placeholder but no --timestamp is given",
+                         "add --timestamp ISO (e.g. 2026-01-15T08:00:00Z), or name the file without it")
     if args.timestamp is not None:
         from ..timestamps import parse_timestamp
 

@@ -227,6 +227,9 @@ def parse_fit_names(text: str | Sequence[str] | None) -> list[str]:
                              ("did you mean " + " or ".join(map(repr, close)) + "?") if close else
                              "numeric parameters: " + ", ".join(k for k, v in SPECS.items() if v.kind == "float")
                              + ", " + ", ".join(DERIVED))
+        if s.kind == "level":
+            raise UsageError(f"--fit: {n!r} is a monitoring level (xh-report trend), not a model parameter",
+                             "fit model parameters only, e.g. --fit subsidence")
         if s.kind != "float":
             raise UsageError(f"--fit: {n!r} is a switch ({s.kind}), not a numeric parameter",
                              "fit numeric parameters only; set switches with --set")
