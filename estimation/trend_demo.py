@@ -20,8 +20,8 @@ Steps (every one a command a user can type; they run in this process):
 ``OUT`` (default ``reports/trend``) also gets ``truth.csv`` (each record's true d) and
 ``README.md`` (how it was made, the forecast beside the truth's own crossing dates).
 
-Usage (from the repository root; the twelve fits take about 5 minutes on 2 idle cores, 32 minutes
-on the busy machine the committed report was made on)::
+Usage (from the repository root; the twelve fits of the committed report took 32 minutes on 2
+cores shared with other work, load average about 15)::
 
     nice python estimation/trend_demo.py [--work xh_out/trend_demo] [--out reports/trend] [--workers 2]
     python estimation/trend_demo.py --report-only   # redraw reports/trend from the fits in --work
