@@ -134,10 +134,10 @@ def _point_from_fit_json(path: Path, input_dir: str, name: str = "subsidence") -
     if e is None:
         raise DataError(f"{path}: the fit did not estimate {name}", f"fit {name} (xh-fit --fit {name},...)")
     lo, hi = (e.get("ci95") or [None, None])[:2]
-    return SeriesPoint(str(path), str(doc.get("data_file", "")), str(doc.get("data_sha256", "")),
-                       status_of(SimpleNamespace(converged=bool(doc.get("converged")),
-                                                 identifiable=bool(doc.get("identifiable")))), _float(e.get("value")), _float(lo), _float(hi), input_dir,
-                       fit_json=doc)
+    status = status_of(SimpleNamespace(converged=bool(doc.get("converged")),
+                                       identifiable=bool(doc.get("identifiable"))))
+    return SeriesPoint(str(path), str(doc.get("data_file", "")), str(doc.get("data_sha256", "")), status,
+                       _float(e.get("value")), _float(lo), _float(hi), input_dir, fit_json=doc)
 
 
 def _points_from_fleet(folder: Path, name: str = "subsidence") -> list[SeriesPoint]:
