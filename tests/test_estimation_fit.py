@@ -35,7 +35,7 @@ from xh_dae.estimation import (
     noise_level,
     synthesize,
 )
-from xh_dae.estimation.initialise import InitOptions, broyden_lm
+from xh_dae.estimation.initialise import InitOptions
 from xh_dae.estimation.problem import FAILED_RESIDUAL
 from xh_dae.estimation.simulate import fold
 from xh_dae.parameters import load_parameter_set
@@ -232,17 +232,6 @@ def test_fold_maps_samples_onto_one_revolution():
     grid, inv = fold(theta, omega)
     assert np.all(np.diff(grid) > 0) and grid.size == 3
     np.testing.assert_allclose(grid[inv] * omega, np.mod(theta, 2 * math.pi), atol=1e-12)
-
-
-def test_broyden_lm_solves_a_small_least_squares_problem():
-    """Exponential decay y = a exp(-b x) without noise: (a, b) = (2, 3) recovered."""
-    x = np.linspace(0, 1, 40)
-    y = 2.0 * np.exp(-3.0 * x)
-    fun = lambda p: p[0] * np.exp(-p[1] * x) - y
-    p, cost, nfev = broyden_lm(fun, np.array([1.0, 1.0]), np.array([0.0, 0.0]), np.array([5.0, 5.0]),
-                               max_nfev=60, ftol=1e-12, xtol=1e-12)
-    np.testing.assert_allclose(p, [2.0, 3.0], rtol=1e-4)
-    assert cost < 1e-8 and nfev <= 60
 
 
 def test_sensitivity_jacobian_matches_finite_differences(params, data):

@@ -39,9 +39,12 @@ from xh_dae.estimation import (
 )
 from xh_dae.estimation.initialise import InitOptions
 from xh_dae.estimation.optimiser import Optimiser
+from xh_dae.estimation.numerics import broyden_lm
 from xh_dae.estimation.profile import (
     ProfileOptions,
-    broyden_refit,
+    SignedRoot,
+    next_trial,
+    unresolved_end,
     profile_intervals,
     threshold,
 )
@@ -251,17 +254,69 @@ def test_refit_refreshes_a_stale_jacobian():
     def g(x):
         return res(np.array([x[0], v, x[1]])) / math.sqrt(s2), True
 
-    def fd(x):
-        f0 = g(x)[0]
+    def fd(x, f0):
         return np.column_stack([(g(x + h)[0] - f0) / 1e-7 for h in np.eye(2) * 1e-7])
 
     ref = optimize.least_squares(lambda x: g(x)[0], x0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
     ref_ssq = float(ref.fun @ ref.fun)
     lo, hi = np.full(2, -np.inf), np.full(2, np.inf)
-    stale = broyden_refit(g, x0, Jt[:, free], lo, hi, max_nfev=10, tol=1e-3)
-    fresh = broyden_refit(g, x0, Jt[:, free], lo, hi, max_nfev=10, tol=1e-3, refresh=fd, refresh_cost=3)
-    assert stale[2] > ref_ssq + 0.02  # what went wrong without the refresh
-    assert fresh[2] == pytest.approx(ref_ssq, abs=2e-3) and fresh[4] <= 10
+    # tolerance 1e-3 on the decrease of sum r~^2 = 2 x the LM's cost
+    stale = broyden_lm(g, x0, lo, hi, max_nfev=10, J0=Jt[:, free], atol=5e-4)
+    fresh = broyden_lm(g, x0, lo, hi, max_nfev=10, J0=Jt[:, free], atol=5e-4, jacobian=fd, jacobian_cost=2)
+    assert 2 * stale.cost > ref_ssq + 0.02  # what went wrong without the refresh
+    assert 2 * fresh.cost == pytest.approx(ref_ssq, abs=2e-3) and fresh.evaluations <= 10
+
+
+# ---------------------------------------------------------------------- the trial-value rule alone
+def _trial(points, direction=1.0, illinois=0, lo=-np.inf, hi=np.inf, centre=SignedRoot(0.0, 0.0)):
+    """next_trial with t = 2, tol = 0.01, max_expand = 4, the estimate at 0; reference values by hand."""
+    side = [centre, *(SignedRoot(v, h) for v, h in points)]
+    return next_trial(side, centre, 0.0, direction, 2.0, side[-1].h, lo, hi, illinois, 0.01, 4.0)
+
+
+def test_next_trial_secant_lands_on_a_linear_profile_end():
+    """A linear model has h = |v − û|/se exactly (module doc): the secant through the estimate and
+    h(1) = 1 reaches t = 2 at v = 2, on either side."""
+    assert _trial([(1.0, 1.0)]).v == pytest.approx(2.0)
+    assert _trial([(-1.0, 1.0)], direction=-1.0).v == pytest.approx(-2.0)
+
+
+def test_next_trial_expansion_is_limited_and_clipped():
+    """A flat profile (h(1) = 0.01) would send the secant to v = 200: at most 4 × the distance
+    (v = 4), and never past the bound."""
+    assert _trial([(1.0, 0.01)]).v == pytest.approx(4.0)
+    assert _trial([(1.0, 0.01)], hi=3.0).v == 3.0
+
+
+def test_next_trial_bracketed_regula_falsi_and_illinois():
+    """Inside h(1) = 1.5, outside h(3) = 2.5: regula falsi gives 3 − 0.5·2/1 = 2; when the outside
+    end was kept before (Illinois counter 1 → 2) the inside value is halved: 3 − 0.5·2/0.75."""
+    tr = _trial([(1.0, 1.5), (3.0, 2.5)])
+    assert tr.end is None and tr.v == pytest.approx(2.0) and tr.illinois == 1
+    tr = _trial([(1.0, 1.5), (3.0, 2.5)], illinois=1)
+    assert tr.v == pytest.approx(3.0 - 1.0 / 0.75) and tr.illinois == 2
+
+
+def test_next_trial_bisects_next_to_a_failed_point_and_ends_a_narrow_bracket():
+    assert _trial([(1.0, 1.5), (3.0, math.inf)]).v == pytest.approx(2.0)
+    # bracket 0.01 wide at distance 2: below 2 tol x 2 = 0.04, the end interpolated to 1.995
+    tr = _trial([(1.99, 1.99), (2.0, 2.01)])
+    assert tr.v is None and tr.end.converged and not tr.end.open
+    assert tr.end.u == pytest.approx(1.995)
+
+
+def test_next_trial_without_an_inside_point_gives_up():
+    """Re-based so far that even the estimate is outside (h(û) = 2.5 > t): no interval."""
+    tr = _trial([(1.0, 3.0)], centre=SignedRoot(0.0, 2.5))
+    assert tr.end is not None and not tr.end.converged and not tr.end.open
+
+
+def test_unresolved_end_interpolates_or_stays_open():
+    centre = SignedRoot(0.0, 0.0)
+    end = unresolved_end([SignedRoot(1.0, 1.0), SignedRoot(3.0, 3.0)], centre, 0.0, 2.0)
+    assert end.u == pytest.approx(2.0) and not end.open and not end.converged
+    end = unresolved_end([SignedRoot(1.0, 0.5), SignedRoot(4.0, 1.0)], centre, 0.0, 2.0)
+    assert end.u == 4.0 and end.open and not end.converged
 
 
 # ---------------------------------------------------------------------- (c) open ends

@@ -28,8 +28,10 @@ smoothing in steps (continuation), each step started from the previous one's opt
    P (through the allowed (d, EI) box: d moves at the initial EI, then EI at d's bound) × the
    mass (log scale), 7 × 4 by default plus the initial guess, with the widest smoothing; the
    ``starts`` best grid points that are local minima of the grid go on.
-5. Refinement at the widest width (:func:`broyden_lm`: bounded Levenberg–Marquardt with
-   Broyden-updated forward differences), which settles P and m.
+5. Refinement at the widest width (:func:`~xh_dae.estimation.numerics.broyden_lm`: bounded
+   Levenberg–Marquardt with Broyden-updated forward differences, one simulation per iteration
+   instead of p + 1: each evaluation is a simulation and the raw fit, not this step, sets the
+   precision), which settles P and m.
 6. Valley scan. At fixed P and m, d and EI separately are weakly determined (they act mainly
    through their product; d alone through the conrod angle and EI alone through the rod's
    natural frequencies, whose ringing after impacts makes the cost rippled along the valley).
@@ -61,6 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError, SolverError
+from .numerics import broyden_lm
 from .parameters import PHASE
 from .problem import Problem
 from .simulate import Simulator
@@ -69,6 +72,10 @@ log = logging.getLogger(__name__)
 
 TIMING_PARAMETERS = ("subsidence", "reciprocating_mass", "crosshead_mass")
 _FAILED = 1e3
+#: :func:`~xh_dae.estimation.numerics.broyden_lm` settings of the refinements: forward-difference
+#: step 1e-3 of the unit box (the smoothed costs are smooth on that scale), stop at a relative decrease
+#: of 1e-4 or a step of 1e-4 in u (far below the basins' width: the raw fit finishes the job)
+LM_SETTINGS = {"fd_step": 1e-3, "rtol": 1e-4, "xtol": 1e-4}
 
 
 @dataclass
@@ -124,9 +131,9 @@ class InitOptions:
     def thorough(cls) -> InitOptions:
         """Settings of the second, more thorough pass (used when the first finds no fit that
         explains the data): finer grids, three widths, more starts."""
-        # scan 21 x 11, 5 starts, 30 valley points (before: 11 x 6, 3, 10): the coarser pass missed the
-        # basin of the recovery study's truth 17 at 5 % noise (reduced chi^2 3.45); this one finds it
-        # (1.004) at about the same number of simulations (781), since it stops once a start explains the data
+        # a 21 x 11 scan, 5 starts and 30 profiled valley points: a coarser pass (11 x 6, 3, 10) missed
+        # basins at 5 % noise in the recovery study; the cost stays bounded because the pass stops at
+        # the first start that explains the data (reports/estimation/discussion.md)
         return cls(points=1440, widths_deg=(9.0, 3.0, 1.0), scan=(21, 11), starts=5, max_evaluations=16,
                    valley=30, profile=True)
 
@@ -139,72 +146,6 @@ class InitOptions:
             raise UsageError("smoothing widths must be positive", "e.g. 9,3,1 degrees")
         if any(s < 1 for s in self.scan) or self.starts < 1:
             raise UsageError("scan sizes and starts must be >= 1", "e.g. --scan 9x5")
-
-
-def broyden_lm(fun, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_nfev: int = 20,
-               step: float = 1e-3, ftol: float = 1e-4, xtol: float = 1e-4) -> tuple[np.ndarray, float, int]:
-    r"""Bounded Levenberg–Marquardt with Broyden updates of a forward-difference Jacobian.
-
-    One forward-difference Jacobian (p evaluations) at the start; after every step the
-    Jacobian is corrected by Broyden's rank-one update
-    :math:`J \leftarrow J + (\Delta f - J\Delta x)\Delta x^\mathsf{T}/\Delta x^\mathsf{T}\Delta x`
-    instead of being recomputed (recomputed only after two rejected steps in a row). Steps solve
-    :math:`(J^\mathsf{T}J + \lambda\,\mathrm{diag}(J^\mathsf{T}J))\Delta x = -J^\mathsf{T} f`
-    and are clipped to the bounds. For the initialisation's smoothed costs, where each evaluation
-    is a simulation and a precise optimum is not needed, this takes about a third of the
-    evaluations of a finite-difference Gauss–Newton method.
-
-    Returns
-    -------
-    x, cost, evaluations
-    """
-    x = np.clip(np.asarray(x0, dtype=float), lo, hi)
-    f = fun(x)
-    nfev = 1
-    c = 0.5 * float(f @ f)
-
-    def fd(x, f):
-        J = np.zeros((f.size, x.size))
-        for j in range(x.size):
-            h = step if x[j] + step <= hi[j] else -step
-            xj = x.copy()
-            xj[j] += h
-            J[:, j] = (fun(xj) - f) / h
-        return J
-
-    J = fd(x, f)
-    nfev += x.size
-    lam, rejected = 1e-3, 0
-    while nfev < max_nfev:
-        A = J.T @ J
-        g = J.T @ f
-        D = np.diag(np.maximum(np.diag(A), 1e-12))
-        try:
-            dx = np.linalg.solve(A + lam * D, -g)
-        except np.linalg.LinAlgError:
-            dx = -g / np.maximum(np.diag(A), 1e-12)
-        x_new = np.clip(x + dx, lo, hi)
-        dx = x_new - x
-        if np.max(np.abs(dx)) < xtol:
-            break
-        f_new = fun(x_new)
-        nfev += 1
-        J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
-        c_new = 0.5 * float(f_new @ f_new)
-        if c_new < c:
-            done = (c - c_new) < ftol * c
-            x, f, c = x_new, f_new, c_new
-            lam, rejected = max(lam / 3, 1e-7), 0
-            if done:
-                break
-        else:
-            lam *= 4
-            rejected += 1
-            if rejected >= 2 and nfev + x.size < max_nfev:
-                J = fd(x, f)
-                nfev += x.size
-                rejected = 0
-    return x, c, nfev
 
 
 def _gauss(n_freq: np.ndarray, width_rad: float) -> np.ndarray:
@@ -332,11 +273,6 @@ class Initialiser:
         self.refined: list[np.ndarray] = []
 
     # ------------------------------------------------------------------ model
-    def _full_u(self, up: np.ndarray, base: np.ndarray) -> np.ndarray:
-        u = base.copy()
-        u[self.phys] = up
-        return u
-
     def model(self, u: np.ndarray) -> dict | None:
         """Model channels on the uniform crank-angle grid at ``u`` (``None`` if it failed)."""
         key = np.asarray(u, dtype=float).tobytes()
@@ -487,18 +423,25 @@ class Initialiser:
     def _named(self, u) -> dict:
         return {k: v for k, v in self.p.pvec.values(u).items() if k != PHASE}
 
+    def _lm_residual(self, u: np.ndarray, idx: list[int], w_deg: float):
+        """``x -> (feature residual, ok)`` at ``u`` with the coordinates ``idx`` set to ``x``."""
+        def fun(x):
+            v = self._with(u, idx, x)
+            r, _ = self.feature_residual(v, w_deg)
+            return r, self.model(v) is not None  # cached: no new simulation
+        return fun
+
     def refine(self, u_start: np.ndarray, w_deg: float) -> tuple[np.ndarray, float]:
-        """Bounded least squares on the features at width ``w_deg`` from ``u_start``."""
+        """Bounded least squares on the features at width ``w_deg`` from ``u_start`` (½ Σ r², :func:`broyden_lm`)."""
         lo, hi = self.p.pvec.u_bounds
         lo, hi = lo[self.phys], hi[self.phys]
-        up = np.clip(u_start[self.phys], lo, hi)
-        fun = lambda x: self.feature_residual(self._full_u(x, u_start), w_deg)[0]
         c0 = 0.5 * self.feature_cost(u_start, w_deg)
-        x, cost, nfev = broyden_lm(fun, up, lo, hi, max_nfev=self.opt.max_evaluations)
-        u = self._full_u(x, u_start)
-        self.log.append({"stage": "refine", "width_deg": w_deg, "initial_cost": c0, "cost": cost,
-                         "evaluations": nfev, "at": self._named(u)})
-        return u, cost
+        res = broyden_lm(self._lm_residual(u_start, self.phys, w_deg), u_start[self.phys], lo, hi,
+                         max_nfev=self.opt.max_evaluations, **LM_SETTINGS)
+        u = self._with(u_start, self.phys, res.x)
+        self.log.append({"stage": "refine", "width_deg": w_deg, "initial_cost": c0, "cost": res.cost,
+                         "evaluations": res.evaluations, "at": self._named(u)})
+        return u, res.cost
 
     def valley(self, u: np.ndarray, w_deg: float) -> list[tuple[float, np.ndarray]]:
         """Scan d along the rod-preload valley d·E·I = const through ``u`` (module doc)."""
@@ -524,10 +467,9 @@ class Initialiser:
             lo, hi = self.p.pvec.u_bounds
             profiled = []
             for v in pts:
-                fun = lambda x, v=v: self.feature_residual(self._with(v, others, x), w_deg)[0]
-                x, _, _ = broyden_lm(fun, v[others], lo[others], hi[others],
-                                     max_nfev=self.opt.profile_evaluations)
-                profiled.append(self._with(v, others, x))
+                res = broyden_lm(self._lm_residual(v, others, w_deg), v[others], lo[others], hi[others],
+                                 max_nfev=self.opt.profile_evaluations, **LM_SETTINGS)
+                profiled.append(self._with(v, others, res.x))
             pts = profiled
         costs = [self.feature_cost(v, w_deg) for v in pts]
         self._scan_points += len(pts)

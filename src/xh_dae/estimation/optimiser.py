@@ -17,23 +17,18 @@ points join the first pass's, profiled valley scans, finer bins, three smoothing
 supplies up to ``max_starts_thorough`` more; the best fit is kept. Easy
 cases thus cost one fast pass, hard ones (light crosshead, estimates near a bound) more.
 ``accept_chi2 = 1.05``: at the truth the reduced χ² is 1 ± (2/n)^½ (± 0.02 for 4 840 residuals),
-times the ratio of true to estimated noise variance — the second-difference estimate was a few
-per cent high in every synthetic test (χ² 0.75–1.02 at the truth over the recovery study's
-60 fits) — while local minima left χ² 1.1–4 (1.1 only at 10 % noise, where the same misfit is
-a smaller fraction of the noise). With real data and model error no start may be accepted: then
-all starts are tried and the best fit is returned.
+times the ratio of true to estimated noise variance (the second-difference estimate runs a few
+per cent high), while the local minima of the recovery study left χ² 1.1–4. With real data and
+model error no start may be accepted: then all starts are tried and the best fit is returned.
 
-Jacobian (measured by ``benchmarks/bench_fit.py``: one revolution at 10 kHz, default machine,
-d = 0.2 mm, 70 kg, compiled, rtol 1e-8, one simulation 0.043 s): forward differences cost 3.0
-simulations for 3 parameters, the same on 2 Dask workers 2.3 simulations plus 1.8 s to start the
-cluster, IDAS forward sensitivities 11.4 simulations (integrated over one more warm-up
-revolution, see :meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`).
-A fit takes about 5 Jacobians, so Dask-parallel differences save ~0.15 s against a 1.8 s
-start-up: they do not pay off within one fit (``--workers`` is there for slower models). The
-iterations therefore use serial forward differences (step 1e-4 in ``u``, 1.5–6 % column error
-against the sensitivities, harmless for Gauss–Newton), and the covariance uses one sensitivity
-Jacobian at the optimum (``covariance_jacobian``), so the standard errors carry no
-finite-difference error.
+Jacobian. The iterations use serial forward differences (step 1e-4 in ``u``, a few per cent
+of column error against the sensitivities, harmless for Gauss–Newton): one simulation per
+parameter, where IDAS forward sensitivities take the time of about 4 per parameter (integrated
+over one more warm-up revolution,
+:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`); Dask-parallel
+differences (``--workers``) do not repay the cluster's start-up within one fit of this model
+(``benchmarks/bench_fit.py``). The covariance uses one sensitivity Jacobian at the optimum
+(``covariance_jacobian``), so the standard errors carry no finite-difference error.
 
 Polish: at the optimum the exact (sensitivity) Jacobian checks whether a Gauss–Newton step
 would still lower the cost by more than ``polish_tol``; if so the fit continues with that
@@ -71,12 +66,8 @@ tolerance, is below the old one. The restarts are logged and recorded in
 ``profile["restarts"]`` / ``settings["restarts"]`` (start, drop, cost before and after). The
 threshold is the profile's own: a smaller drop leaves the intervals trusted, so continuing the
 fit would change the estimates by less than 0.25/(2q) ≈ 3 % of a half-width; a larger one would
-otherwise cost the fit its profile intervals. Measured on truth 14 of the recovery study at 5 %
-noise (a fit stopped along the d–m3 valley, the profile found Σ r̃² 8.95 lower): one restart,
-cost 2345.41 → 2338.32, m3 38.98 → 39.30 kg (truth 39.62; still outside its interval, a tail
-noise draw), 124 extra simulations (the restart's fit, whose warm-up check lengthened the
-warm-up to 3 revolutions, and the rejected profile) and 210 for the new profile, the fit
-29 s → 80 s (reports/estimation/discussion.md); it triggered in no other fit of the 60. A fit
+otherwise cost the fit its profile intervals (what a restart did in the recovery study:
+reports/estimation/discussion.md). A fit
 with reduced χ² above ``chi2_max`` gets no profile and hence no restart.
 
 Intervals: ``ci = "sandwich"`` (default) reports 95 % intervals from the Newey–West covariance of

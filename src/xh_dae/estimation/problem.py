@@ -60,6 +60,7 @@ import numpy as np
 from ..errors import ParameterError, SolverError
 from ..physics.kinematics import crank_speed
 from .dataset import Dataset
+from .numerics import forward_jacobian
 from .parameters import BIAS_PREFIX, DERIVED, GAIN_PREFIX, PHASE, ParameterVector
 from .simulate import Simulator, fold
 
@@ -355,37 +356,25 @@ class Problem:
         self.counters.jacobian_s += time.perf_counter() - t0
         return J
 
-    def _fd_points(self, u, phys):
-        _, hi = self.pvec.u_bounds
-        pts = []
-        for i in phys:
-            h = self.fd_step
-            if u[i] + h > hi[i]:
-                h = -h
-            v = u.copy()
-            v[i] += h
-            pts.append((i, h, v))
-        return pts
-
     def _fd_columns(self, u, base: Evaluation, phys) -> np.ndarray:
-        pts = self._fd_points(u, phys)
-        cols = np.zeros((self.n_residuals, len(phys)))
-        if self.workers and self.workers > 1 and len(pts) > 1:
-            results = self._parallel_residuals([v for _, _, v in pts])
-        else:
-            results = [self.evaluate(v, rates=False) for _, _, v in pts]
-        for k, ((i, h, v), ev) in enumerate(zip(pts, results)):
-            if not ev.ok:  # retry on the other side
-                v2 = u.copy()
-                v2[i] -= h
-                ev = self.evaluate(v2, rates=False)
-                h = -h
-            if ev.ok:
-                cols[:, k] = (ev.r - base.r) / h
-            else:
-                log.warning("finite difference for %s failed on both sides; column set to zero",
-                            self.pvec.items[i].name)
-        return cols
+        """Forward-difference columns of ``phys`` (:func:`~xh_dae.estimation.numerics.forward_jacobian`)."""
+        def fun(x):
+            v = u.copy()
+            v[phys] = x
+            ev = self.evaluate(v, rates=False)
+            return ev.r, ev.ok
+
+        many = None
+        if self.workers and self.workers > 1 and len(phys) > 1:
+            def many(xs):
+                vs = []
+                for x in xs:
+                    v = u.copy()
+                    v[phys] = x
+                    vs.append(v)
+                return [(ev.r, ev.ok) for ev in self._parallel_residuals(vs)]
+        return forward_jacobian(fun, u[phys], base.r, self.fd_step, self.pvec.u_bounds[1][phys], many,
+                                [self.pvec.items[i].name for i in phys])
 
     def _parallel_residuals(self, us) -> list[Evaluation]:
         """Residuals at several ``u`` on Dask workers (one simulation each)."""

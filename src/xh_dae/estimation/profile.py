@@ -3,11 +3,8 @@ r"""Profile-likelihood 95 % intervals: where the re-fitted cost rises by the F/�
 Why. The linearised interval :math:`\hat u_i \pm t\,\mathrm{se}_i` assumes the residual is linear
 in the parameters over the interval; the profile interval follows the cost itself, does not
 depend on how the parameter is scaled, and says when the data do not bound a parameter (open
-ends). Measured on the impact model (reports/estimation/profile_check.md and summary.md, two
-revolutions at 10 kHz, 1–10 % noise): the profile and the linearised 95 % intervals have
-widths in the ratio 0.94–1.08 (median 1.000) with centres at most 0.15 half-widths apart, and
-the linearised estimator at the truth covers 94.3–95.7 % of 4 000 noise draws on every truth of
-the study — on such data the cost is quadratic over the interval, and both intervals are right.
+ends). On records like the recovery study's (two revolutions, 1–10 % noise) the cost is
+quadratic over the interval and both intervals agree (reports/estimation/profile_check.md).
 The profile matters where the data are weak (short records, high noise, estimates near a
 bound) or where the cost has a cliff (a contact event appearing) inside the linearised interval.
 
@@ -41,17 +38,18 @@ Algorithm (per parameter and side).
   steps that kept the same end; stop when
   :math:`|h - t| \le` ``tol`` · *t* (the end to about ``tol`` of the half-width) or when the
   bracket is narrower than 2 ``tol`` times its distance from the estimate (a profile with a
-  cliff — a contact event appearing between two profile points, seen once in the Monte-Carlo
-  check, E·I at truth 10 — never satisfies the first test). Typically one to three profile
-  points per end.
+  cliff — a contact event appearing between two profile points — never satisfies the first
+  test). Typically one to three profile points per end. :func:`next_trial` is this rule, a pure
+  function of the side's points; :class:`ProfileWalk` walks a side, :class:`ProfileRun` holds
+  what the profiles share (the minimum, the re-base).
 * Open ends. If the cost stays below the threshold up to a bound of the search box, the end is
   the bound and is marked *open* (the data do not bound the parameter on that side). An end not
   reached within ``max_points`` profile points while every point stayed below the threshold (a
   profile that flattens out) is the farthest point, marked open and not converged; one that
   was bracketed but not resolved is interpolated inside the bracket and marked not converged.
 * Re-fits. Each profile point minimises over the free coordinates by Levenberg–Marquardt with a
-  Broyden-updated Jacobian (:func:`broyden_refit`), started from the exact (IDAS-sensitivity)
-  Jacobian of the fit's optimum, carried from point to point. The starting point is the linear
+  Broyden-updated Jacobian (:func:`~xh_dae.estimation.numerics.broyden_lm`), started from the
+  exact (IDAS-sensitivity) Jacobian of the fit's optimum, carried from point to point. The starting point is the linear
   extrapolation of the free coordinates through the two nearest profile points on the same
   side, or, for the first point of a side, the linearised conditional optimum
   :math:`\hat u_{-i} + \Sigma_{-i,i}/\Sigma_{ii}\,(v - \hat u_i)` (:math:`\Sigma` the
@@ -59,23 +57,20 @@ Algorithm (per parameter and side).
   recomputed once at the current point (``jac``, forward differences in the optimiser: one
   simulation per free physical parameter) — without that, a Jacobian carried from the optimum
   stalls the re-fit in a strongly curved model, above the profile's true value (an interval
-  too narrow). The re-fit stops when the Gauss–Newton model predicts less than ``inner_tol``
-  further decrease of :math:`\sum\tilde r^2` (1e-2 against the threshold 3.84: the end moves
-  by about ``inner_tol``/(2q) ≈ 0.1 % of the half-width) or after ``inner_max_evaluations``
-  evaluations.
+  too narrow). The re-fit stops when the decrease of :math:`\sum\tilde r^2` — predicted by
+  the Gauss–Newton model, or achieved by a step the model agreed with — is below ``inner_tol``
+  (1e-2 against the threshold 3.84: the end moves by about ``inner_tol``/(2q) ≈ 0.1 % of the
+  half-width; the LM's cost is ½ Σ r̃², so its tolerance is ``inner_tol``/2) or after
+  ``inner_max_evaluations`` evaluations.
 * Centre. With ``recentre`` the fit's optimum is first re-minimised over all coordinates the
   same way (the fit stops at ``xtol``/``ftol``, and the profile's simulations may use a
-  tighter tolerance than the fit's, ``rtol``: the minimum moves slightly). Over the recovery
-  study's 57 profiled fits this lowered Σ r̃² by a median 0 and at most 2.6 (truth 14 at 5 %).
+  tighter tolerance than the fit's, ``rtol``: the minimum moves slightly).
 * Solver tolerance (DAE fits, :class:`~xh_dae.estimation.optimiser.Optimiser`): the profile's
-  simulations run at ``rtol`` (1e-10; the fit's 1e-8 otherwise). At the fit's tolerance the cost
-  :math:`\sum r^2` along d at the scale of the interval carries IDAS noise of 0.1–0.5 (second
-  differences of 13 points over ±2 standard errors scattered from −0.02 to 0.73 instead of
-  the smooth 0.265 at 1e-10, one revolution at 2 % noise, d = 0.26 mm, 78 kg); against the
-  threshold 3.84 that moves the ends by a few per cent and makes the re-fits stall. A
-  simulation at 1e-10 costs 1.3–1.5 times one at 1e-8, and the profile then needed 45
-  simulations instead of 144 in that case (both with ``inner_tol`` 1e-3; 15 with the default
-  1e-2, ends within 0.1 % of the half-width of the 1e-3 ones).
+  simulations run at ``rtol`` (1e-10; the fit's 1e-8 otherwise): at the fit's tolerance the cost
+  :math:`\sum r^2` along d at the scale of the interval carries IDAS noise of 0.1–0.5, which
+  against the threshold 3.84 moves the ends by a few per cent and makes the re-fits stall; a
+  simulation at 1e-10 costs 1.3–1.5 times one at 1e-8, and the smoother cost needs fewer of
+  them (reports/estimation/discussion.md).
 * The profile is local: it follows the branch of conditional minima connected to the optimum.
   A separate, deeper basin of the nuisance parameters at some held value is not searched for
   (a global profile would need a multistart per point).
@@ -88,15 +83,11 @@ Algorithm (per parameter and side).
   then reports the linearised interval with the reason. The profiles stop as soon as the
   decrease exceeds ``rebase_limit``, and the lowest re-fitted point (all coordinates) is
   returned as :attr:`ProfileInterval.lowest_u`: the optimiser continues its fit from there
-  and profiles again (``OptimiserOptions.max_restarts``). In the recovery study of
-  commit 271cc0c this happened once in 60 fits: a local minimum along the d–m3 valley
-  (correlation +0.999) with reduced χ² 0.970, where the profile walked 9 units of Σ r̃² down
-  the valley.
+  and profiles again (``OptimiserOptions.max_restarts``).
 
-Cost (recovery study and Monte-Carlo check, two revolutions, three parameters and the phase,
-rtol 1e-10): a median of 10–15 simulations, 1.3–1.6 s per fit, on top of a median fit of 4.7 s
-started at the truth and 16 s with the search; the worst cases seen took 106 simulations (a
-profile with a cliff) and 79 (a rejected profile, stopped at ``rebase_limit``).
+Cost: typically 10–15 simulations for three parameters and the phase (two revolutions, rtol
+1e-10), a small part of the fit; a profile with a cliff or a rejected one takes up to about
+100 (reports/estimation/discussion.md).
 """
 
 from __future__ import annotations
@@ -106,9 +97,12 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy import stats
+
+from .numerics import broyden_lm, forward_jacobian
 
 log = logging.getLogger(__name__)
 
@@ -231,92 +225,303 @@ def threshold(dof: int, level: float = 0.95) -> float:
     return float(stats.f.ppf(level, 1, max(int(dof), 1)))
 
 
-def broyden_refit(fun: Callable[[np.ndarray], tuple[np.ndarray, bool]], x0: np.ndarray, J0: np.ndarray,
-                  lo: np.ndarray, hi: np.ndarray, max_nfev: int = 10, tol: float = 1e-3,
-                  refresh: Callable[[np.ndarray], np.ndarray] | None = None, refresh_cost: int = 0
-                  ) -> tuple[np.ndarray, np.ndarray, float, bool, int, np.ndarray]:
-    r"""Minimise :math:`\|f(x)\|^2` from ``x0`` with a Broyden-updated Jacobian started at ``J0``.
+class SignedRoot(NamedTuple):
+    """A profile point as the trial-value rule sees it: held value ``v`` and signed root ``h`` (module doc)."""
 
-    Levenberg–Marquardt steps :math:`(J^\mathsf{T}J + \lambda\,\mathrm{diag}J^\mathsf{T}J)\,\delta
-    = -J^\mathsf{T}f`, clipped to ``[lo, hi]``; after every trial the rank-one update
-    :math:`J \leftarrow J + (\Delta f - J\delta)\delta^\mathsf{T}/\delta^\mathsf{T}\delta`. Stops
-    when the Gauss–Newton model predicts a decrease of :math:`\|f\|^2` below ``tol``.
+    v: float
+    h: float
+
+
+@dataclass
+class Trial:
+    """What :func:`next_trial` decided: the next held value ``v``, or the ``end`` of the side."""
+
+    v: float | None = None
+    end: ProfileEnd | None = None
+    illinois: int = 0  # > 0: the outside end was kept that many times in a row, < 0: the inside end
+
+
+def _interpolate(a: SignedRoot, b: SignedRoot, t: float) -> float:
+    """Where the chord through ``a`` and ``b`` reaches ``t`` (the midpoint if it cannot)."""
+    if math.isfinite(b.h) and b.h != a.h:
+        return a.v + (t - a.h) * (b.v - a.v) / (b.h - a.h)
+    return 0.5 * (a.v + b.v)
+
+
+def next_trial(side: Sequence[SignedRoot], centre: SignedRoot, estimate: float, direction: float, t: float,
+               last_h: float, lo: float, hi: float, illinois: int, tol: float, max_expand: float) -> Trial:
+    r"""The next held value of one side of a profile, or its end (module doc, "Algorithm").
 
     Parameters
     ----------
-    fun
-        ``x -> (f, ok)``.
-    x0, J0
-        Start and the Jacobian to start from (``J0`` may be the Jacobian at another point).
+    side
+        The side's points so far, the centre included (:math:`(v - \hat u_i)\,` ``direction`` ≥ 0).
+    centre
+        The estimate's point (the second point of the first secant).
+    estimate, direction
+        :math:`\hat u_i` and the side (−1 lower, +1 upper).
+    t
+        The signed root's target :math:`\sqrt q`.
+    last_h
+        Signed root of the newest point.
     lo, hi
-        Bounds of ``x``.
-    max_nfev
-        Evaluations of ``fun`` at most (a refresh counts ``refresh_cost``).
-    tol
-        Stop when the predicted decrease of :math:`\|f\|^2` is below this.
-    refresh, refresh_cost
-        ``x -> J`` (e.g. finite differences) and what it costs in evaluations. When a step is
-        rejected with a Broyden-updated Jacobian, the Jacobian is recomputed by ``refresh`` at
-        the current point once (again after the next accepted step): a Jacobian carried from
-        far away (a strongly curved model) otherwise stalls the refit above the profile's true
-        value — too narrow an interval (tests/test_estimation_profile.py, the curved toy model).
+        Bounds of the coordinate.
+    illinois
+        The Illinois counter so far (:attr:`Trial.illinois`).
+    tol, max_expand
+        :attr:`ProfileOptions.tol`, :attr:`ProfileOptions.max_expand`.
 
     Returns
     -------
-    x, f, ssq, ok, evaluations, J
-        The minimiser, its residual and :math:`\|f\|^2`, whether the residual could be
-        evaluated there, evaluations used, the updated Jacobian.
+    Trial
+        ``end`` set when the side is finished (bracketed to ``2 tol`` of its distance, or the
+        estimate itself outside after a re-base), else the next ``v``.
     """
-    x = np.clip(np.asarray(x0, dtype=float), lo, hi)
-    f, ok = fun(x)
-    nfev = 1
-    J = np.array(J0, dtype=float, copy=True)
-    if x.size == 0 or not ok:
-        return x, f, float(f @ f), ok, nfev, J
-    ssq = float(f @ f)
-    lam = 1e-4
-    fresh = False  # J was recomputed by ``refresh`` at the current x (no Broyden update since)
+    dist = lambda pt: abs(pt.v - estimate)  # noqa: E731
+    inside = [pt for pt in side if pt.h < t]
+    outside = [pt for pt in side if pt.h >= t]
+    if not inside:  # re-based so far that even the estimate is outside: no interval (issues())
+        return Trial(end=ProfileEnd(side[-1].v, False, False), illinois=illinois)
+    a = max(inside, key=dist)  # farthest inside
+    if not outside:  # secant through the two farthest inside points, expansion limited
+        b = sorted(inside, key=dist)[-2] if len(inside) > 1 else centre
+        slope = (a.h - b.h) / (a.v - b.v) if a.v != b.v else 0.0
+        limit = estimate + max_expand * (a.v - estimate)
+        cand = a.v + (t - a.h) / slope if slope * direction > 0 else limit
+        if abs(cand - estimate) > abs(limit - estimate):
+            cand = limit
+        return Trial(v=float(np.clip(cand, lo, hi)), illinois=illinois)
+    b = min(outside, key=dist)  # nearest outside
+    illinois = (max(illinois, 0) + 1) if last_h >= t else (min(illinois, 0) - 1)
+    if abs(b.v - a.v) <= 2 * tol * dist(b):
+        # bracketed to 2 tol of its distance: the end is known to tol (a cliff in the profile,
+        # e.g. a contact event appearing, never gives |h - t| <= tol t)
+        return Trial(end=ProfileEnd(float(_interpolate(a, b, t)), False, True), illinois=illinois)
+    if not b.h <= 2 * t or abs(illinois) >= 3:  # bisection: far outside or failed, or slow progress
+        return Trial(v=0.5 * (a.v + b.v), illinois=illinois)
+    fa, fb = a.h - t, b.h - t
+    if illinois >= 2:  # the inside end stayed twice: halve its weight ... and vice versa
+        fa *= 0.5 ** (illinois - 1)
+    elif illinois <= -2:
+        fb *= 0.5 ** (-illinois - 1)
+    cand = b.v - fb * (b.v - a.v) / (fb - fa) if fb != fa else 0.5 * (a.v + b.v)
+    lo_ab, hi_ab = min(a.v, b.v), max(a.v, b.v)
+    w = hi_ab - lo_ab
+    return Trial(v=float(np.clip(cand, lo_ab + 0.02 * w, hi_ab - 0.02 * w)), illinois=illinois)
 
-    def renew() -> bool:
-        nonlocal J, nfev, fresh, lam
-        if refresh is None or fresh or nfev + refresh_cost >= max_nfev:
-            return False
-        J = np.array(refresh(x), dtype=float, copy=True)
-        nfev += refresh_cost
-        fresh = True
-        return True
 
-    while nfev < max_nfev:
-        A = J.T @ J
-        g = J.T @ f
-        D = np.diag(np.maximum(np.diag(A), 1e-300))
+def unresolved_end(side: Sequence[SignedRoot], centre: SignedRoot, estimate: float, t: float) -> ProfileEnd:
+    """The end of a side not resolved within ``max_points``: interpolated inside the bracket, or
+    the farthest point (open) if the threshold was never reached; not converged (module doc)."""
+    dist = lambda pt: abs(pt.v - estimate)  # noqa: E731
+    inside = [pt for pt in [centre, *side] if pt.h < t] or [centre]
+    outside = [pt for pt in side if pt.h >= t]
+    a = max(inside, key=dist)
+    if outside:
+        b = min(outside, key=dist)
+        v_end = _interpolate(a, b, t)
+    else:  # never reached the threshold: the end lies beyond the farthest point, open
+        v_end = a.v
+    return ProfileEnd(float(v_end), not outside, False)
+
+
+@dataclass
+class ProfilePoint:
+    """A re-fitted profile point: held value ``v``, Σ r̃² of the re-fit (inf if it failed), free coordinates ``x``."""
+
+    v: float
+    ssq: float
+    x: np.ndarray
+
+
+class ProfileRun:
+    """The profiles of one fit: the scaled residual, the covariance, and the minimum all profiles share.
+
+    Holds the state the profiles of different parameters share — the lowest Σ r̃² found so far
+    (:attr:`base`), how far the profiles went below the fit's optimum (:attr:`rebased`) and the
+    lowest re-fitted point (:attr:`lowest`); :meth:`interval` walks one parameter's profile
+    (:class:`ProfileWalk`). Arguments as :func:`profile_intervals`.
+    """
+
+    def __init__(self, fun, u_hat, J, blocks, s2, lo, hi, options: ProfileOptions, jac=None, jac_cost=None):
+        self.o = options
+        self.fun = fun
+        self.u_fit = np.asarray(u_hat, dtype=float).copy()
+        self.u_hat = self.u_fit.copy()
+        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        self.n, self.p = J.shape
+        self.scale = np.ones(self.n)
+        for b, v in zip(blocks, s2):
+            self.scale[b] = 1.0 / math.sqrt(v) if v > 0 else 1.0
+        self.jac, self.jac_cost = jac, jac_cost
+        self.Jt = J * self.scale[:, None]
+        A = self.Jt.T @ self.Jt
         try:
-            dx = np.linalg.solve(A + lam * D, -g)
+            self.cov = np.linalg.inv(A)
         except np.linalg.LinAlgError:
-            dx = np.linalg.lstsq(J, -f, rcond=None)[0]
-        x_new = np.clip(x + dx, lo, hi)
-        dx = x_new - x
-        pred = ssq - float((f + J @ dx) @ (f + J @ dx))
-        if not np.any(dx) or pred < tol:
-            break
-        f_new, ok_new = fun(x_new)
-        nfev += 1
-        if not ok_new:
-            lam *= 10
-            continue
-        ssq_new = float(f_new @ f_new)
-        if ssq_new < ssq:
-            J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
-            fresh = False
-            gain = ssq - ssq_new
-            x, f, ssq = x_new, f_new, ssq_new
-            lam = max(lam / 10, 1e-8)
-            if gain < 0.1 * tol and pred < 10 * tol:
+            self.cov = np.linalg.pinv(A)
+        r0, _ = self.f(self.u_hat)
+        self.base = float(r0 @ r0)  # the minimum of Σ r̃² so far
+        self.rebased = 0.0  # how far the profiles went below the fit's optimum
+        self.lowest: np.ndarray | None = None
+        self.centre_drop = 0.0
+        self.t = math.sqrt(threshold(self.n - self.p, self.o.level))
+
+    def f(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The re-scaled residual r̃ at ``u`` and whether it could be evaluated."""
+        r, ok = self.fun(u)
+        return np.asarray(r, dtype=float) * self.scale, ok
+
+    def refit(self, full: Callable[[np.ndarray], np.ndarray], cols: list[int], x0: np.ndarray,
+              J0: np.ndarray):
+        """Minimise Σ r̃² over the coordinates ``cols`` of ``u = full(x)`` from ``x0``
+        (:func:`~xh_dae.estimation.numerics.broyden_lm`, ``J0`` carried); the Jacobian refresh
+        is ``jac`` or forward differences."""
+        g = lambda x: self.f(full(x))  # noqa: E731
+        if self.jac is not None:
+            refresh = lambda x, fx: (np.asarray(self.jac(full(x)), dtype=float) * self.scale[:, None])[:, cols]  # noqa: E731
+            cost = len(cols) if self.jac_cost is None else int(self.jac_cost)
+        else:
+            refresh = lambda x, fx: forward_jacobian(g, x, fx, self.o.fd_step, self.hi[cols])  # noqa: E731
+            cost = len(cols)
+        return broyden_lm(g, x0, self.lo[cols], self.hi[cols], max_nfev=self.o.inner_max_evaluations, J0=J0,
+                          jacobian=refresh, jacobian_cost=cost, atol=0.5 * self.o.inner_tol)
+
+    def recentre(self) -> None:
+        """Re-minimise the fit's optimum over all coordinates (``recentre``; module doc)."""
+        res = self.refit(lambda x: x, list(range(self.p)), self.u_hat, self.Jt)
+        ssq = 2 * res.cost
+        if res.ok and ssq < self.base:
+            se = np.sqrt(np.maximum(np.diag(self.cov), 1e-300))
+            log.info("profile centre: sum of squares %.4g lower %.3g standard errors from the fit's optimum "
+                     "(%d evaluations)", self.base - ssq, float(np.max(np.abs(res.x - self.u_hat) / se)),
+                     res.evaluations)
+            self.u_hat, self.centre_drop, self.base = res.x, self.base - ssq, ssq
+
+    def h(self, ssq: float) -> float:
+        """Signed root :math:`\\sqrt{\\max(P - P_{min}, 0)}` of a profile value (inf if it failed)."""
+        return math.sqrt(max(ssq - self.base, 0.0)) if math.isfinite(ssq) else math.inf
+
+    def note(self, ssq: float, u: np.ndarray, i: int, v: float) -> None:
+        """Re-base the minimum if the re-fit at ``u`` (coordinate ``i`` held at ``v``) went below it."""
+        if ssq < self.base - self.o.inner_tol:
+            log.info("profile of coordinate %d: sum of squares %.4g below the fit's minimum at u = %.6g; "
+                     "re-based", i, self.base - ssq, v)
+            self.rebased += self.base - ssq
+            self.base = ssq
+            self.lowest = u.copy()  # a restart point for the optimiser (module doc)
+
+    @property
+    def stopped(self) -> bool:
+        """The profiles went below the optimum by more than ``rebase_limit``: the intervals are rejected anyway."""
+        return self.rebased > self.o.rebase_limit
+
+    def interval(self, i: int) -> ProfileInterval:
+        """The profile interval of coordinate ``i``."""
+        wall = time.perf_counter()
+        centre = float(self.u_hat[i])
+        shift = float(self.u_hat[i] - self.u_fit[i])
+        if self.stopped:
+            return ProfileInterval(i, ProfileEnd(centre, False, False), ProfileEnd(centre, False, False), 0, 0.0,
+                                   0.0, centre, shift)
+        rebased_before = self.rebased
+        walk = ProfileWalk(self, i)
+        lower, upper = walk.side(-1.0), walk.side(1.0)
+        return ProfileInterval(i, lower, upper, walk.evaluations, time.perf_counter() - wall,
+                               self.rebased - rebased_before, centre, shift)
+
+
+class ProfileWalk:
+    """The profile of one coordinate ``i``: its re-fitted points and the walk along each side (module doc)."""
+
+    def __init__(self, run: ProfileRun, i: int):
+        self.run = run
+        self.i = i
+        self.estimate = float(run.u_hat[i])
+        self.free = [j for j in range(run.p) if j != i]
+        cov = run.cov
+        self.se = math.sqrt(max(cov[i, i], 0.0))
+        # the linearised conditional optimum of the free coordinates per unit of u_i (module doc)
+        self.path = cov[self.free, i] / cov[i, i] if cov[i, i] > 0 else np.zeros(len(self.free))
+        self.points = [ProfilePoint(self.estimate, run.base, run.u_hat[self.free].copy())]
+        self.evaluations = 0
+
+    def _on_side(self, pt: ProfilePoint, v: float) -> bool:
+        return (pt.v - self.estimate) * (v - self.estimate) >= 0
+
+    def start(self, v: float) -> np.ndarray:
+        """Start of the re-fit at ``v``: the free coordinates extrapolated through the two nearest
+        resolved points on ``v``'s side, or along the linearised path from the nearest (module doc)."""
+        near = sorted((pt for pt in self.points if math.isfinite(pt.ssq) and self._on_side(pt, v)),
+                      key=lambda pt: abs(pt.v - v))
+        a = near[0]
+        if len(near) > 1 and near[1].v != a.v:
+            b = near[1]
+            return a.x + (a.x - b.x) * ((v - a.v) / (a.v - b.v))
+        return a.x + self.path * (v - a.v)
+
+    def full(self, v: float, x: np.ndarray) -> np.ndarray:
+        u = self.run.u_hat.copy()
+        u[self.i] = v
+        u[self.free] = x
+        return u
+
+    def profile_at(self, v: float, Jf: np.ndarray) -> tuple[ProfilePoint, np.ndarray]:
+        """Re-fit the free coordinates with ``u_i = v``; the point and the updated Jacobian."""
+        res = self.run.refit(lambda x: self.full(v, x), self.free, self.start(v), Jf)
+        self.evaluations += res.evaluations
+        if not res.ok:
+            return ProfilePoint(v, math.inf, res.x), res.jac
+        ssq = 2 * res.cost
+        self.run.note(ssq, self.full(v, res.x), self.i, v)
+        return ProfilePoint(v, ssq, res.x), res.jac
+
+    def _roots(self, pts) -> list[SignedRoot]:
+        return [SignedRoot(pt.v, self.run.h(pt.ssq)) for pt in pts]
+
+    def side(self, direction: float) -> ProfileEnd:
+        """Walk one side (−1 lower, +1 upper) to its end (module doc)."""
+        run, o, i = self.run, self.run.o, self.i
+        t = run.t
+        bound = float(run.lo[i] if direction < 0 else run.hi[i])
+        Jf = run.Jt[:, self.free].copy()
+        first = len(self.points)
+        v = float(np.clip(self.estimate + direction * t * self.se, run.lo[i], run.hi[i])) if self.se > 0 else bound
+        end = None if not run.stopped else ProfileEnd(self.estimate, False, False)
+        illinois = 0
+        for _ in range(o.max_points if end is None else 0):
+            if v == self.estimate:  # the estimate is at this bound
+                end = ProfileEnd(v, True, True)
                 break
-        elif not renew():  # rejected: a fresh Jacobian at x if the carried one is stale, else a shorter step
-            J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
-            lam *= 10
-    return x, f, ssq, True, nfev, J
+            pt, Jf = self.profile_at(v, Jf)
+            self.points.append(pt)
+            if run.stopped:
+                log.warning("the profile went %.3g below the fit's optimum (more than rebase_limit %g): "
+                            "the fit stopped short of a minimum; profiles stopped", run.rebased, o.rebase_limit)
+                end = ProfileEnd(v, False, False)
+                break
+            h = run.h(pt.ssq)
+            if abs(h - t) <= o.tol * t:
+                end = ProfileEnd(v, False, True)
+                break
+            if h < t and v == bound:
+                end = ProfileEnd(v, True, True)
+                break
+            side = self._roots(p for p in self.points if self._on_side(p, self.estimate + direction))
+            trial = next_trial(side, self._roots(self.points[:1])[0], self.estimate, direction, t, h,
+                               float(run.lo[i]), float(run.hi[i]), illinois, o.tol, o.max_expand)
+            illinois = trial.illinois
+            if trial.end is not None:
+                end = trial.end
+                break
+            v = trial.v
+        mine = self.points[first:]
+        if end is None:
+            end = unresolved_end(self._roots(mine), self._roots(self.points[:1])[0], self.estimate, t)
+            log.warning("profile of coordinate %d did not resolve its %s end in %d points", i,
+                        "lower" if direction < 0 else "upper", o.max_points)
+        end.points = [(float(pt.v), float(pt.ssq - run.base)) for pt in mine]
+        return end
 
 
 def profile_intervals(fun: Callable[[np.ndarray], tuple[np.ndarray, bool]], u_hat: np.ndarray,
@@ -348,9 +553,10 @@ def profile_intervals(fun: Callable[[np.ndarray], tuple[np.ndarray, bool]], u_ha
         ``(done, total)`` after each parameter.
     jac, jac_cost
         ``u -> ∂r/∂u`` (n × p) used to refresh a stale Broyden Jacobian of a re-fit
-        (:func:`broyden_refit`) and what one call costs in evaluations of ``fun``; default
-        forward differences of ``fun`` in the free coordinates (step ``fd_step``·max(1, |u|)),
-        costing one evaluation per free coordinate.
+        (:func:`~xh_dae.estimation.numerics.broyden_lm`) and what one call costs in evaluations
+        of ``fun``; default forward differences of ``fun`` in the free coordinates
+        (:func:`~xh_dae.estimation.numerics.forward_jacobian`, step ``fd_step``), costing one
+        evaluation per free coordinate.
 
     Returns
     -------
@@ -359,207 +565,16 @@ def profile_intervals(fun: Callable[[np.ndarray], tuple[np.ndarray, bool]], u_ha
     """
     o = options or ProfileOptions()
     o.validate()
-    u_hat = np.asarray(u_hat, dtype=float)
-    n, p = J.shape
-    scale = np.ones(n)
-    for b, v in zip(blocks, s2):
-        scale[b] = 1.0 / math.sqrt(v) if v > 0 else 1.0
-
-    def f_scaled(u):
-        r, ok = fun(u)
-        return np.asarray(r, dtype=float) * scale, ok
-
-    Jt = J * scale[:, None]
-    A = Jt.T @ Jt
-    try:
-        cov = np.linalg.inv(A)
-    except np.linalg.LinAlgError:
-        cov = np.linalg.pinv(A)
-    def jac_scaled(u, cols):
-        return (np.asarray(jac(u), dtype=float) * scale[:, None])[:, cols]
-
-    def refresher(full, cols):
-        """``x -> ∂r̃/∂x`` of the coordinates ``cols`` at ``u = full(x)``, and its cost."""
-        if jac is not None:
-            return (lambda x: jac_scaled(full(x), cols)), (len(cols) if jac_cost is None else int(jac_cost))
-
-        def fd(x):
-            f0, _ = f_scaled(full(x))
-            out = np.empty((n, len(cols)))
-            for k, c in enumerate(cols):
-                step = o.fd_step * max(1.0, abs(x[k]))
-                if x[k] + step > hi[c]:
-                    step = -step
-                xk = x.copy()
-                xk[k] += step
-                fk, _ = f_scaled(full(xk))
-                out[:, k] = (fk - f0) / step
-            return out
-        return fd, len(cols) + 1
-
-    r0, _ = f_scaled(u_hat)
-    state = {"base": float(r0 @ r0), "rebased": 0.0}  # the minimum of sum r~^2, shared by all profiles
-    u_fit = u_hat.copy()
-    centre_drop = 0.0
+    run = ProfileRun(fun, u_hat, J, blocks, s2, lo, hi, o, jac, jac_cost)
     if o.recentre:  # the minimum of the profile's own residual (e.g. at a tighter solver tolerance)
-        every = list(range(p))
-        refresh, cost = refresher(lambda x: x, every)
-        x, _, ssq, ok, nfev, _ = broyden_refit(f_scaled, u_hat, Jt, lo, hi, o.inner_max_evaluations, o.inner_tol,
-                                               refresh, cost)
-        if ok and ssq < state["base"]:
-            log.info("profile centre: sum of squares %.4g lower %.3g standard errors from the fit's optimum "
-                     "(%d evaluations)", state["base"] - ssq,
-                     float(np.max(np.abs(x - u_hat) / np.sqrt(np.maximum(np.diag(cov), 1e-300)))), nfev)
-            u_hat, centre_drop, state["base"] = x, state["base"] - ssq, ssq
-    q = threshold(n - p, o.level)
-    t = math.sqrt(q)
+        run.recentre()
     out: dict[int, ProfileInterval] = {}
-    def one(i: int) -> ProfileInterval:
-        """The profile interval of coordinate ``i``."""
-        wall = time.perf_counter()
-        if state["rebased"] > o.rebase_limit:  # the intervals are rejected anyway (issues()): stop here
-            return ProfileInterval(i, ProfileEnd(float(u_hat[i]), False, False),
-                                   ProfileEnd(float(u_hat[i]), False, False), 0, 0.0, 0.0,
-                                   float(u_hat[i]), float(u_hat[i] - u_fit[i]))
-        free = [j for j in range(p) if j != i]
-        se = math.sqrt(max(cov[i, i], 0.0))
-        path = cov[free, i] / cov[i, i] if cov[i, i] > 0 else np.zeros(len(free))
-        evals = [0]
-        rebased_before = state["rebased"]
-        # profile points of this parameter: [v, ssq, x] (ssq = sum r~^2 of the re-fit; inf if it failed)
-        pts: list[list] = [[float(u_hat[i]), state["base"], u_hat[free].copy()]]
-
-        def profile_at(v, Jf):
-            # start: the nuisance path through the two nearest resolved points on this side
-            # (secant), or the linearised conditional optimum from the estimate (module doc)
-            side_pts = sorted((pt for pt in pts if math.isfinite(pt[1]) and (pt[0] - u_hat[i]) * (v - u_hat[i]) >= 0),
-                              key=lambda pt: abs(pt[0] - v))
-            a = side_pts[0]
-            if len(side_pts) > 1 and side_pts[1][0] != a[0]:
-                b = side_pts[1]
-                x0 = a[2] + (a[2] - b[2]) * ((v - a[0]) / (a[0] - b[0]))
-            else:
-                x0 = a[2] + path * (v - a[0])
-
-            def full(x):
-                u = u_hat.copy()
-                u[i] = v
-                u[free] = x
-                return u
-
-            def g(x):
-                return f_scaled(full(x))
-
-            refresh, cost = refresher(full, free)
-            x, _, ssq, ok, nfev, Jf = broyden_refit(g, x0, Jf, lo[free], hi[free], o.inner_max_evaluations,
-                                                    o.inner_tol, refresh, cost)
-            evals[0] += nfev
-            if not ok:
-                return math.inf, x, Jf
-            if ssq < state["base"] - o.inner_tol:  # below the fit's minimum: re-base (module doc)
-                log.info("profile of coordinate %d: sum of squares %.4g below the fit's minimum at u = %.6g; "
-                         "re-based", i, state["base"] - ssq, v)
-                state["rebased"] += state["base"] - ssq
-                state["base"] = ssq
-                state["lowest"] = full(x).copy()  # a restart point for the optimiser (module doc)
-            return ssq, x, Jf
-
-        def h_of(ssq):
-            return math.sqrt(max(ssq - state["base"], 0.0)) if math.isfinite(ssq) else math.inf
-
-        ends = []
-        for side in (-1.0, 1.0):
-            bound = float(lo[i] if side < 0 else hi[i])
-            Jf = Jt[:, free].copy()
-            first = len(pts)
-            v = float(np.clip(u_hat[i] + side * t * se, lo[i], hi[i])) if se > 0 else bound
-            end = None if state["rebased"] <= o.rebase_limit else ProfileEnd(float(u_hat[i]), False, False)
-            illinois = 0  # >0: the outside end was kept that many times in a row, <0: the inside end
-            for _ in range(o.max_points if end is None else 0):
-                if v == float(u_hat[i]):  # the estimate is at this bound
-                    end = ProfileEnd(v, True, True)
-                    break
-                ssq, x, Jf = profile_at(v, Jf)
-                pts.append([v, ssq, x])
-                if state["rebased"] > o.rebase_limit:
-                    log.warning("the profile went %.3g below the fit's optimum (more than rebase_limit %g): "
-                                "the fit stopped short of a minimum; profiles stopped", state["rebased"],
-                                o.rebase_limit)
-                    end = ProfileEnd(v, False, False)
-                    break
-                h = h_of(ssq)
-                if abs(h - t) <= o.tol * t:
-                    end = ProfileEnd(v, False, True)
-                    break
-                if h < t and v == bound:
-                    end = ProfileEnd(v, True, True)
-                    break
-                mine = [pt for pt in pts if (pt[0] - u_hat[i]) * side >= 0]
-                ins = [pt for pt in mine if h_of(pt[1]) < t]
-                outs = [pt for pt in mine if h_of(pt[1]) >= t]
-                if not ins:  # re-based so far that even the estimate is outside: no interval (issues())
-                    end = ProfileEnd(v, False, False)
-                    break
-                a = max(ins, key=lambda pt: abs(pt[0] - u_hat[i]))  # farthest inside
-                if not outs:  # secant through the two farthest inside points, expansion limited
-                    b = sorted(ins, key=lambda pt: abs(pt[0] - u_hat[i]))[-2] if len(ins) > 1 else pts[0]
-                    ha, hb = h_of(a[1]), h_of(b[1])
-                    slope = (ha - hb) / (a[0] - b[0]) if a[0] != b[0] else 0.0
-                    limit = u_hat[i] + o.max_expand * (a[0] - u_hat[i])
-                    cand = a[0] + (t - ha) / slope if slope * side > 0 else limit
-                    if abs(cand - u_hat[i]) > abs(limit - u_hat[i]):
-                        cand = limit
-                    v = float(np.clip(cand, lo[i], hi[i]))
-                    continue
-                b = min(outs, key=lambda pt: abs(pt[0] - u_hat[i]))  # nearest outside
-                illinois = (max(illinois, 0) + 1) if h >= t else (min(illinois, 0) - 1)
-                ha, hb = h_of(a[1]), h_of(b[1])
-                if abs(b[0] - a[0]) <= 2 * o.tol * abs(b[0] - u_hat[i]):
-                    # bracketed to 2 tol of its distance: the end is known to tol (a cliff in the
-                    # profile, e.g. a contact event appearing, never gives |h - t| <= tol t)
-                    v_end = (a[0] + (t - ha) * (b[0] - a[0]) / (hb - ha) if math.isfinite(hb) and hb != ha
-                             else 0.5 * (a[0] + b[0]))
-                    end = ProfileEnd(float(v_end), False, True)
-                    break
-                if not hb <= 2 * t or abs(illinois) >= 3:  # bisection: far outside or failed, or slow progress
-                    v = 0.5 * (a[0] + b[0])
-                    continue
-                fa, fb = ha - t, hb - t
-                if illinois >= 2:  # the inside end stayed twice: halve its weight ... and vice versa
-                    fa *= 0.5 ** (illinois - 1)
-                elif illinois <= -2:
-                    fb *= 0.5 ** (-illinois - 1)
-                cand = b[0] - fb * (b[0] - a[0]) / (fb - fa) if fb != fa else 0.5 * (a[0] + b[0])
-                lo_ab, hi_ab = min(a[0], b[0]), max(a[0], b[0])
-                w = hi_ab - lo_ab
-                v = float(np.clip(cand, lo_ab + 0.02 * w, hi_ab - 0.02 * w))
-            mine = [pt for pt in pts[first:]]
-            if end is None:  # not resolved within max_points: interpolated inside the bracket, flagged
-                ins = [pt for pt in [pts[0]] + mine if h_of(pt[1]) < t] or [pts[0]]
-                outs = [pt for pt in mine if h_of(pt[1]) >= t]
-                a = max(ins, key=lambda pt: abs(pt[0] - u_hat[i]))
-                if outs and math.isfinite(h_of(min(outs, key=lambda pt: abs(pt[0] - u_hat[i]))[1])):
-                    b = min(outs, key=lambda pt: abs(pt[0] - u_hat[i]))
-                    ha, hb = h_of(a[1]), h_of(b[1])
-                    v_end = a[0] + (t - ha) * (b[0] - a[0]) / (hb - ha) if hb != ha else 0.5 * (a[0] + b[0])
-                elif outs:
-                    v_end = 0.5 * (a[0] + min(outs, key=lambda pt: abs(pt[0] - u_hat[i]))[0])
-                else:  # never reached the threshold: the end lies beyond the farthest point, open
-                    v_end = a[0]
-                end = ProfileEnd(float(v_end), not outs, False)
-                log.warning("profile of coordinate %d did not resolve its %s end in %d points", i,
-                            "lower" if side < 0 else "upper", o.max_points)
-            end.points = [(float(pt[0]), float(pt[1] - state["base"])) for pt in mine]
-            ends.append(end)
-        return ProfileInterval(i, ends[0], ends[1], evals[0], time.perf_counter() - wall,
-                               state["rebased"] - rebased_before, float(u_hat[i]), float(u_hat[i] - u_fit[i]))
-
     for count, i in enumerate(indices):
-        out[i] = one(i)
+        out[i] = run.interval(i)
         if progress is not None:
             progress(count + 1, len(indices))
     for pr in out.values():
-        pr.centre_drop = centre_drop
-        pr.rebased_total = state["rebased"]
-        pr.lowest_u = state.get("lowest")
+        pr.centre_drop = run.centre_drop
+        pr.rebased_total = run.rebased
+        pr.lowest_u = run.lowest
     return out
