@@ -19,14 +19,19 @@ Conventions (one for every caller):
   point fails. Truncation error :math:`O(h)`: ½ h f'' per column.
 * Steps (:func:`broyden_lm`): Marquardt's scaled damping
   :math:`(J^\mathsf{T}J + \lambda D)\,\delta = -J^\mathsf{T} f`, :math:`D = \mathrm{diag}(J^\mathsf{T}J)`
-  floored at :math:`10^{-12}\max D` (a parameter the residual does not see gets a finite,
-  damped step of zero instead of a singular system, whatever the residual's units), solved in
-  the coordinates not held by a bound (a coordinate on its bound whose gradient points outwards
-  keeps its value: otherwise its clipped step spoils the others' and the predicted decrease
-  that the stop rule trusts), then clipped to the bounds; a clipped step that the model
-  predicts no decrease for is shortened (λ ×10) without an evaluation. :math:`\lambda_0 = 10^{-4}` (near Gauss–Newton: the callers start from a good
-  Jacobian), ÷10 after an accepted step (floor :math:`10^{-8}`), ×10 after a rejected or failed
-  one — a decade per outcome reaches a useful step within the 6–16 evaluations the callers allow.
+  floored at :math:`10^{-12}\max D` (a parameter the residual does not see gets a damped step
+  of zero instead of a singular system, whatever the residual's units). A coordinate on a bound
+  that the step would push through it is held there and the step re-solved in the others (without
+  that, the clipped step keeps the others' share of a move that cannot happen, and an iteration
+  at an active bound creeps: Rosenbrock with a bound, tests/test_estimation_numerics.py); then the
+  step is clipped to the bounds. A clipped step for which the linear model predicts no decrease
+  is shortened (λ ×4) without an evaluation: it is neither a trial worth a simulation nor a sign
+  of convergence.
+  :math:`\lambda_0 = 10^{-3}`, ÷3 after an accepted step (floor :math:`10^{-7}`), ×4 after a
+  rejected or failed one: a gentle schedule, which after one rejection still leaves a step of
+  useful length within the 6–16 evaluations the callers allow (the initialisation's starting
+  values, and with them the committed studies, were obtained with it; ×10/÷10 changed the
+  refined feature costs by up to a factor 10 either way on the same records).
 * Jacobian: after every evaluated trial, Broyden's rank-one update
   :math:`J \leftarrow J + (\Delta f - J\delta)\,\delta^\mathsf{T}/\delta^\mathsf{T}\delta`
   (one evaluation per iteration instead of p + 1). With a ``jacobian`` callable, a step rejected
@@ -54,8 +59,8 @@ log = logging.getLogger(__name__)
 
 Residual = Callable[[np.ndarray], tuple[np.ndarray, bool]]
 
-#: initial Marquardt damping, its factor per accepted (÷) and rejected (×) step, and its floor
-LAMBDA0, LAMBDA_FACTOR, LAMBDA_MIN = 1e-4, 10.0, 1e-8
+#: initial Marquardt damping, its divisor after an accepted step, its factor after a rejected one, its floor
+LAMBDA0, LAMBDA_DOWN, LAMBDA_UP, LAMBDA_MIN = 1e-3, 3.0, 4.0, 1e-7
 #: damping beyond which no step is worth taking (the model predicts no decrease within the bounds)
 LAMBDA_MAX = 1e12
 #: floor of the damping diagonal, relative to its largest entry
@@ -135,23 +140,30 @@ class LMResult:
     jac: np.ndarray  # the (updated) Jacobian at the end
 
 
-def _step(J: np.ndarray, f: np.ndarray, lam: float, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Marquardt step :math:`(J^\mathsf{T}J + \lambda D)\delta = -J^\mathsf{T}f` in the coordinates
-    not held by a bound (module doc); zero in the others."""
-    g = J.T @ f
-    free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
-    dx = np.zeros(x.size)
-    Jf = J[:, free]
-    A = Jf.T @ Jf
+def _solve(J: np.ndarray, f: np.ndarray, lam: float) -> np.ndarray:
+    """Marquardt step :math:`(J^\mathsf{T}J + \lambda D)\delta = -J^\mathsf{T}f` (module doc)."""
+    A = J.T @ J
     d = np.diag(A)
     top = float(np.max(d)) if d.size else 0.0
     if not top > 0:
-        return dx
+        return np.zeros(J.shape[1])
     D = np.diag(np.maximum(d, DIAG_FLOOR * top))
     try:
-        dx[free] = np.linalg.solve(A + lam * D, -g[free])
+        return np.linalg.solve(A + lam * D, -(J.T @ f))
     except np.linalg.LinAlgError:  # NaN in J: the minimum-norm Gauss–Newton step
-        dx[free] = np.linalg.lstsq(Jf, -f, rcond=None)[0]
+        return np.linalg.lstsq(J, -f, rcond=None)[0]
+
+
+def _step(J: np.ndarray, f: np.ndarray, lam: float, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The Marquardt step, re-solved with the coordinates held that it would push out through
+    the bound they are on (module doc)."""
+    dx = _solve(J, f, lam)
+    held = ((x <= lo) & (dx < 0)) | ((x >= hi) & (dx > 0))
+    if held.any() and not held.all():
+        dx = np.zeros_like(dx)
+        dx[~held] = _solve(J[:, ~held], f, lam)
+    elif held.all():
+        dx = np.zeros_like(dx)
     return dx
 
 
@@ -218,8 +230,8 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         tau = atol + rtol * c
         if not np.any(dx) or np.max(np.abs(dx)) <= xtol:
             break
-        if pred <= 0:  # clipping spoilt the step: a shorter one, no evaluation
-            lam *= LAMBDA_FACTOR
+        if pred <= 0:  # clipping spoilt the step: a shorter one, without an evaluation
+            lam *= LAMBDA_UP
             if lam > LAMBDA_MAX:
                 break
             continue
@@ -228,7 +240,7 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         f_new, ok_new = fun(x_new)
         nfev += 1
         if not ok_new:  # no slope information: a shorter step
-            lam *= LAMBDA_FACTOR
+            lam *= LAMBDA_UP
             continue
         f_new = np.asarray(f_new, dtype=float)
         c_new = 0.5 * float(f_new @ f_new)
@@ -236,7 +248,7 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
             J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
             gain = c - c_new
             x, f, c = x_new, f_new, c_new
-            lam = max(lam / LAMBDA_FACTOR, LAMBDA_MIN)
+            lam = max(lam / LAMBDA_DOWN, LAMBDA_MIN)
             fresh = False
             if gain < tau and pred < 10 * tau:
                 break
@@ -246,5 +258,5 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
             fresh = True
         else:
             J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
-            lam *= LAMBDA_FACTOR
+            lam *= LAMBDA_UP
     return LMResult(x, f, c, True, nfev, J)

@@ -327,7 +327,8 @@ def unresolved_end(side: Sequence[SignedRoot], centre: SignedRoot, estimate: flo
 
 @dataclass
 class ProfilePoint:
-    """A re-fitted profile point: held value ``v``, Σ r̃² of the re-fit (inf if it failed), free coordinates ``x``."""
+    """A re-fitted profile point: held value ``v``, Σ r̃² of the re-fit (inf if it failed), free
+    coordinates ``x``."""
 
     v: float
     ssq: float
@@ -379,10 +380,12 @@ class ProfileRun:
         is ``jac`` or forward differences."""
         g = lambda x: self.f(full(x))  # noqa: E731
         if self.jac is not None:
-            refresh = lambda x, fx: (np.asarray(self.jac(full(x)), dtype=float) * self.scale[:, None])[:, cols]  # noqa: E731
+            def refresh(x, fx):
+                return (np.asarray(self.jac(full(x)), dtype=float) * self.scale[:, None])[:, cols]
             cost = len(cols) if self.jac_cost is None else int(self.jac_cost)
         else:
-            refresh = lambda x, fx: forward_jacobian(g, x, fx, self.o.fd_step, self.hi[cols])  # noqa: E731
+            def refresh(x, fx):
+                return forward_jacobian(g, x, fx, self.o.fd_step, self.hi[cols])
             cost = len(cols)
         return broyden_lm(g, x0, self.lo[cols], self.hi[cols], max_nfev=self.o.inner_max_evaluations, J0=J0,
                           jacobian=refresh, jacobian_cost=cost, atol=0.5 * self.o.inner_tol)
