@@ -141,7 +141,7 @@ class LMResult:
 
 
 def _solve(J: np.ndarray, f: np.ndarray, lam: float) -> np.ndarray:
-    """Marquardt step :math:`(J^\mathsf{T}J + \lambda D)\delta = -J^\mathsf{T}f` (module doc)."""
+    r"""Marquardt step :math:`(J^\mathsf{T}J + \lambda D)\delta = -J^\mathsf{T}f` (module doc)."""
     A = J.T @ J
     d = np.diag(A)
     top = float(np.max(d)) if d.size else 0.0
