@@ -28,6 +28,8 @@ DRIVE_TORQUE = "drive torque [N m]"
 #: cylinder pressures as a pressure card and ``xh-synth --write-pressure`` name them
 P_HEAD = "p_head [Pa]"
 P_CRANK = "p_crank [Pa]"
+#: once-per-revolution pulse as ``xh-synth --keyphasor`` writes it (``xh-fit --keyphasor``)
+KEYPHASOR = "keyphasor [V]"
 
 
 def modal(i: int) -> str:

@@ -86,6 +86,7 @@ def build_parser():
     g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
                    help="units of every acceleration column (1 g = 9.80665 m/s^2); default: the unit "
                         "in the column's name ('a_y3 [g]', 'a_y3 [m/s^2]'), m/s^2 if it has none")
+    _add_measured_options(p)
     w = p.add_argument_group("window and spread (long records)")
     w.add_argument("--revolutions", default=None, metavar="N|all",
                    help="revolutions of the record fitted (crank period from the parameter set's speed; "
@@ -157,6 +158,44 @@ def build_parser():
     return p
 
 
+def _add_measured_options(p) -> None:
+    """Keyphasor and measured cylinder pressure columns (``--keyphasor``, ``--pressure``)."""
+    from ..physics.pressure_card import UNITS
+
+    g = p.add_argument_group("keyphasor and measured cylinder pressure")
+    g.add_argument("--keyphasor", default=None, metavar="COL",
+                   help="column of the once-per-revolution keyphasor pulse: the crank angle of every sample "
+                        "and the speed of every revolution from its rising edges (mid-range threshold); the "
+                        "model runs at the fitted window's mean measured speed")
+    g.add_argument("--keyphasor-angle", type=float, default=None, metavar="DEG",
+                   help="crank angle at a rising edge of the keyphasor [deg] (default 0: head-end dead centre)")
+    g.add_argument("--pressure", default=None, metavar="COL",
+                   help="column of the measured head-end cylinder pressure (absolute): drives the model's gas "
+                        "force (the window's ensemble over its revolutions in crank angle); needs the crank "
+                        "angle (--keyphasor or a 'crank angle [deg]' column)")
+    g.add_argument("--pressure-crank-end", default=None, metavar="COL",
+                   help="column of the measured crank-end pressure (double-acting sets), with --pressure")
+    g.add_argument("--pressure-units", default=None, choices=tuple(UNITS),
+                   help="unit of the pressure columns (absolute); default: the unit in their names "
+                        "('p_head [bar]')")
+
+
+def _measured(args) -> dict:
+    """load_dataset keywords of --keyphasor / --pressure (option errors -> UsageError)."""
+    if args.keyphasor_angle is not None and args.keyphasor is None:
+        raise UsageError("--keyphasor-angle needs --keyphasor", "give the pulse column: --keyphasor COL")
+    if args.pressure is None and (args.pressure_crank_end is not None or args.pressure_units is not None):
+        raise UsageError("--pressure-crank-end and --pressure-units need --pressure",
+                         "give the head-end pressure column: --pressure COL")
+    angle = 0.0 if args.keyphasor_angle is None else args.keyphasor_angle
+    if not math.isfinite(angle):
+        raise UsageError(f"--keyphasor-angle {angle} is not a number", "give degrees, e.g. --keyphasor-angle 0")
+    if args.batch is not None and (args.keyphasor or args.pressure):
+        raise UsageError("--keyphasor and --pressure apply to a single file", "fit the files one by one")
+    return {"keyphasor": args.keyphasor, "keyphasor_angle": math.radians(angle), "pressure": args.pressure,
+            "pressure_crank_end": args.pressure_crank_end, "pressure_units": args.pressure_units}
+
+
 def _scan(text: str) -> tuple[int, int]:
     try:
         a, b = (int(x) for x in text.lower().split("x"))
@@ -215,7 +254,9 @@ def _configuration(args, params, names, bounds) -> dict:
         "rtol": args.rtol, "warmup": args.warmup, "compiled": not args.interpreted, "ci": args.ci,
         "chi2_max": args.chi2_max,
         "revolutions": args.revolutions, "start_revolution": args.start_revolution, "spread": args.spread,
-        "block_revolutions": args.block_revolutions,
+        "block_revolutions": args.block_revolutions, "keyphasor": args.keyphasor,
+        "keyphasor_angle_deg": args.keyphasor_angle, "pressure": args.pressure,
+        "pressure_crank_end": args.pressure_crank_end, "pressure_units": args.pressure_units,
     }
 
 
@@ -245,9 +286,11 @@ def _run_single(args) -> int:
     t_start = time.perf_counter()
     opts, params, names, bounds, use = _resolve(args)
     SpreadOptions(blocks=args.spread or 0, block_revolutions=args.block_revolutions).validate()
+    measured = _measured(args)
     period = 2 * math.pi / crank_speed(params)
     data = load_dataset(args.data, period=period, time_col=args.time_col,
-                        channels=parse_channel_map(args.channel), accel_units=args.accel_units, use=use)
+                        channels=parse_channel_map(args.channel), accel_units=args.accel_units, use=use,
+                        **measured)
     for w in data.warnings:
         log.warning("%s", w)
     out = prepare_output_dir(args.out, prefix="fit", force=args.force)
@@ -260,6 +303,10 @@ def _run_single(args) -> int:
         if not result.fitted:  # the simulation fails even at the best point found
             raise SolverError("the model could not be simulated at any point the fit tried",
                               "check the parameter set (--set) and the bounds (--bounds)")
+        from ..estimation.measured import measured_parameters
+
+        # the model's speed and pressure card as the fitted window measured them
+        params = measured_parameters(data.window(period, args.revolutions, args.start_revolution), params)
         spread = _spread(args, data, params, result, names, bounds, opts)
     except BaseException:
         if created_empty and out.is_dir() and not any(out.iterdir()):
@@ -339,6 +386,7 @@ def _run_batch(args) -> int:
 
     t_start = time.perf_counter()
     opts, params, names, bounds, use = _resolve(args)
+    _measured(args)  # refuses the single-file options
     # the fit's parameter vector is checked once here (bounds, initial values) so that a usage error
     # is one message and exit 2, not one failed row per file
     from ..estimation import ParameterVector

@@ -12,6 +12,11 @@ each channel's RMS (seeded by ``--seed``), optionally a phase offset and a senso
 cycle (recorded in the truth); ``--write-pressure`` adds the model's cylinder pressures per sample,
 ``p_head [Pa]`` and, double-acting, ``p_crank [Pa]`` (noise-free).
 
+``--speed-variation FRACTION`` drives the DAE at a slowly varying speed (±FRACTION about
+``speed_rpm``, period ``--speed-period`` revolutions; :mod:`xh_dae.physics.drive`);
+``--keyphasor`` writes a once-per-revolution pulse column ``keyphasor [V]`` whose rising edge
+marks ``--keyphasor-angle`` (default 0 deg, head-end dead centre), for ``xh-fit --keyphasor``.
+
 See :mod:`xh_dae.estimation.synth` for the method.
 """
 
@@ -59,7 +64,24 @@ def build_parser():
     p.add_argument("--rtol", type=float, default=1e-10, help="IDAS relative tolerance (default 1e-10)")
     p.add_argument("--warmup", type=int, default=3, metavar="N",
                    help="warm-up revolutions before the first sample (default 3)")
+    _add_speed_options(p)
     return p
+
+
+def _add_speed_options(p) -> None:
+    """Varying speed and keyphasor (``--speed-variation``, ``--keyphasor``)."""
+    from ..physics.drive import DEFAULT_PERIOD_REVOLUTIONS
+
+    g = p.add_argument_group("varying speed and keyphasor")
+    g.add_argument("--speed-variation", type=float, default=0.0, metavar="FRACTION",
+                   help="drive the DAE at a speed swinging by +-FRACTION about speed_rpm (e.g. 0.02; "
+                        "default 0: constant speed)")
+    g.add_argument("--speed-period", type=float, default=DEFAULT_PERIOD_REVOLUTIONS, metavar="REVS",
+                   help=f"period of the speed swing in revolutions (default {DEFAULT_PERIOD_REVOLUTIONS:g})")
+    g.add_argument("--keyphasor", action="store_true",
+                   help="write a once-per-revolution pulse column 'keyphasor [V]' (0/5 V) for xh-fit --keyphasor")
+    g.add_argument("--keyphasor-angle", type=float, default=0.0, metavar="DEG",
+                   help="crank angle of the keyphasor's rising edge [deg] (default 0: head-end dead centre)")
 
 
 def _bias(items) -> dict | float | None:
@@ -113,7 +135,9 @@ def _run(args) -> int:
     table, truth = synthesize(params, noise=args.noise, seed=args.seed, rate=args.rate, cycles=args.cycles,
                               phase=math.radians(args.phase), bias=_bias(args.bias), channels=channels,
                               rod_modes=args.rod_modes, rtol=args.rtol, warmup=args.warmup,
-                              crank_angle=not args.no_crank_angle, write_pressure=args.write_pressure)
+                              crank_angle=not args.no_crank_angle, write_pressure=args.write_pressure,
+                              speed_variation=args.speed_variation, speed_period=args.speed_period,
+                              keyphasor=args.keyphasor, keyphasor_angle=math.radians(args.keyphasor_angle))
     truth.update({"csv": out.name, "xh_dae_version": __version__, "versions": common.version_string(),
                   "command": " ".join(["xh-synth", *(sys.argv[1:] if args.argv is None else args.argv)])})
     write_csv(out, table)

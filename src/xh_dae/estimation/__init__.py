@@ -44,7 +44,9 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     never known for a real machine; ``()`` holds them at the parameter set's values). Only the
     window of ``revolutions`` revolutions from revolution ``start_revolution`` (counted from 0)
     is fitted, :meth:`Dataset.window` (default
-    :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole). See
+    :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole). With a
+    keyphasor the model runs at the window's mean measured speed, with measured pressure columns
+    on the window's pressure card (:func:`~xh_dae.estimation.measured.measured_parameters`). See
     :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
     import math
@@ -54,7 +56,10 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     from ..physics.kinematics import crank_speed
     from .parameters import contact_bounds, parse_fit_names
 
+    from .measured import measured_parameters
+
     data = data.window(2 * math.pi / crank_speed(params), revolutions, start_revolution)
+    params = measured_parameters(data, params)  # a keyphasor's speed, measured pressures
     names = parse_fit_names(names)
     contact = [n for n in (contact or ()) if n not in names]
     bounds = dict(bounds or {})
@@ -67,7 +72,11 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
                            biases=list(data.channels) if bias else (), bias_scales=scales,
                            gains=list(data.channels) if gain else (), contact=contact)
     opts = options or OptimiserOptions()
+    drive = None
+    if data.keyphasor is not None:  # the model turns as the keyphasor measured (keyphasor module)
+        period = 2 * math.pi / crank_speed(params)
+        drive = data.keyphasor.drive(float(data.time[0]) - (warmup + 4) * period, float(data.time[-1]))
     sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, linear_solver=linear_solver,
-                    compiled=compiled)
+                    compiled=compiled, drive=drive)
     problem = Problem(data, pvec, sim, jacobian=opts.jacobian, fd_step=opts.fd_step, workers=opts.workers)
     return Optimiser(opts).run(problem, progress=progress)

@@ -7,7 +7,11 @@ A dataset is a table with a header row, read with pandas:
   (vertical crosshead acceleration) and ``a3 [m/s^2]`` (horizontal); other names are mapped with
   ``channels={"a_y3 [m/s^2]": "accY"}`` (``--channel MODEL=CSV``), data in g with
   ``accel_units="g"`` (1 g = 9.80665 m/s²);
-* optionally ``crank angle [deg]`` from a key-phasor (then no phase offset is estimated).
+* optionally ``crank angle [deg]`` from a key-phasor (then no phase offset is estimated), or the
+  keyphasor's pulse column itself (``keyphasor=COL``, :mod:`~xh_dae.estimation.keyphasor`: the
+  crank angle of every sample from the pulses; it takes precedence over a crank-angle column);
+* optionally measured cylinder pressures per sample (``pressure=COL``, ``pressure_crank_end=COL``),
+  absolute, in Pa, bar or psi from the column's name (``p_head [bar]``) or ``pressure_units``.
 
 A file written by ``xh-sim`` or ``xh-synth`` is accepted as it is (other columns are ignored).
 
@@ -38,7 +42,9 @@ which names the problem (column, rows, value).
 
 Windows. :meth:`Dataset.window` selects the revolutions a fit uses (``xh-fit --revolutions N
 --start-revolution K``): revolution *k* (counted from 0) holds the samples with
-:math:`kP \le t - t_0 < (k+1)P`, :math:`P` the crank period of the parameter set's speed. By
+:math:`kP \le t - t_0 < (k+1)P`, :math:`P` the crank period of the parameter set's speed — with a
+keyphasor, the samples from pulse *k* to pulse *k* + 1 (the samples before the first and after the
+last pulse, whose angles would be extrapolated, are not fitted). By
 default :data:`DEFAULT_REVOLUTIONS` revolutions are fitted, so that a fit's memory and time do not
 grow with the record.
 """
@@ -61,6 +67,7 @@ import pandas as pd
 
 from .. import columns as C
 from ..errors import DataError
+from ..physics.pressure_card import UNITS as PRESSURE_UNITS
 
 log = logging.getLogger(__name__)
 
@@ -170,6 +177,10 @@ class Dataset:
         printed digits and the largest deviation) or ``"resampled"``.
     window_info : dict or None
         For a window of a record (:meth:`window`): its revolutions and where it lies in the record.
+    keyphasor : Keyphasor or None
+        The keyphasor the crank angles came from (:mod:`~xh_dae.estimation.keyphasor`).
+    pressures : dict of str to ndarray (n,)
+        ``"p_head [Pa]"`` (and ``"p_crank [Pa]"``) -> measured absolute cylinder pressure [Pa].
     """
 
     time: np.ndarray
@@ -183,6 +194,8 @@ class Dataset:
     warnings: list[str] = field(default_factory=list)
     clock: dict = field(default_factory=lambda: {"kind": "uniform"})
     window_info: dict | None = None
+    keyphasor: object = None
+    pressures: dict = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -217,7 +230,8 @@ class Dataset:
                       crank_angle=None if self.crank_angle is None else cut(self.crank_angle),
                       source=self.source, sha256=self.sha256, columns=dict(self.columns),
                       accel_units=self.accel_units, resampled=self.resampled, warnings=list(self.warnings),
-                      clock=dict(self.clock), window_info=self.window_info)
+                      clock=dict(self.clock), window_info=self.window_info, keyphasor=self.keyphasor,
+                      pressures={k: cut(v) for k, v in self.pressures.items()})
         fields.update(changes)
         return Dataset(**fields)
 
@@ -230,12 +244,27 @@ class Dataset:
                             "the data has " + ", ".join(map(repr, self.channels)))
         return self._copy(channels={lb: self.channels[lb] for lb in labels})
 
+    def _pulses(self) -> np.ndarray:
+        """The keyphasor's pulse times within the samples."""
+        tp = self.keyphasor.pulse_times
+        return tp[(tp >= self.time[0]) & (tp <= self.time[-1])]
+
+    def _revolutions_covered(self, period: float) -> float:
+        """Revolutions the samples cover: n · dt / period, or the keyphasor's pulse intervals."""
+        if self.keyphasor is None:
+            return self.duration / period
+        return float(max(self._pulses().size - 1, 0))
+
     def complete_revolutions(self, period: float) -> int:
-        """Whole revolutions of ``period`` [s] the samples cover (n · dt / period, rounded down)."""
-        return int(math.floor(self.duration / period + 1e-6))
+        """Whole revolutions of ``period`` [s] the samples cover (rounded down; keyphasor: between pulses)."""
+        return int(math.floor(self._revolutions_covered(period) + 1e-6))
 
     def revolution_index(self, k: float, period: float) -> int:
-        """Index of the first sample of revolution ``k`` (counted from 0): t - t0 >= k · period."""
+        """Index of the first sample of revolution ``k`` (counted from 0): t - t0 >= k · period;
+        with a keyphasor, the first sample at or after pulse ``k``."""
+        if self.keyphasor is not None:
+            tp = self._pulses()
+            return int(np.searchsorted(self.time, tp[min(int(k), tp.size - 1)], side="left"))
         # a sample within 1e-9 of a period of the boundary belongs to the later revolution
         return int(np.searchsorted(self.time - self.time[0], k * period - 1e-9 * period, side="left"))
 
@@ -273,7 +302,9 @@ class Dataset:
                              "revolutions are counted from 0 (the first revolution of the record)")
         start = int(start)
         total = self.complete_revolutions(period)
-        rev_text = f"{self.duration / period:.4g} revolutions of {period:.6g} s ({total} complete)"
+        rev_text = (f"{self._revolutions_covered(period):.4g} revolutions "
+                    + ("by its keyphasor" if self.keyphasor is not None else f"of {period:.6g} s")
+                    + f" ({total} complete)")
         if start > 0 and start >= total:
             raise DataError(f"{self.source}: --start-revolution {start} is beyond the record: it holds "
                             f"{rev_text}, counted from 0",
@@ -301,13 +332,15 @@ class Dataset:
                                 "counted from 0",
                                 f"fit at most {max(total - start, 0)} revolutions from revolution {start}, "
                                 "start earlier, or use --revolutions all")
-        i0 = self.revolution_index(start, period) if start else 0
-        i1 = self.n if n_rev is None else self.revolution_index(start + n_rev, period)
+        keyed = self.keyphasor is not None  # revolutions from pulse to pulse (keyphasor module)
+        i0 = self.revolution_index(start, period) if start or keyed else 0
+        i1 = self.revolution_index(start + n_rev if n_rev is not None else total, period) if keyed else (
+            self.n if n_rev is None else self.revolution_index(start + n_rev, period))
         info = {"start_revolution": start, "revolutions": n_rev if n_rev is not None else "all",
                 "requested": "default" if default else revolutions,
                 "first_sample": i0, "samples": i1 - i0, "t_start_s": float(self.time[i0]),
                 "record_samples": self.n, "record_duration_s": self.duration,
-                "record_revolutions": self.duration / period, "period_s": period}
+                "record_revolutions": self._revolutions_covered(period), "period_s": period}
         if i1 - i0 < 2:
             raise DataError(f"{self.source}: the window of revolutions from {start} holds {i1 - i0} sample(s)",
                             "choose an earlier --start-revolution")
@@ -323,6 +356,12 @@ class Dataset:
                "warnings": list(self.warnings), "clock": dict(self.clock)}
         if self.window_info is not None:
             out["window"] = dict(self.window_info)
+        if self.keyphasor is not None:
+            from .keyphasor import mean_speed
+
+            out["keyphasor"] = self.keyphasor.to_dict(mean_speed(self.time, self.crank_angle))
+        if self.pressures:
+            out["pressure_columns"] = {k: self.columns.get(k) for k in self.pressures}
         return out
 
     def to_frame(self) -> pd.DataFrame:
@@ -342,7 +381,9 @@ def _unit_in_name(name: str) -> str | None:
 
 def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
                  channels: Mapping[str, str] | None = None, accel_units: str | None = None,
-                 use: list[str] | None = None) -> Dataset:
+                 use: list[str] | None = None, keyphasor: str | None = None, keyphasor_angle: float = 0.0,
+                 pressure: str | None = None, pressure_crank_end: str | None = None,
+                 pressure_units: str | None = None) -> Dataset:
     """Read and check an accelerometer CSV file (module doc); resample irregular sampling.
 
     Parameters
@@ -363,6 +404,12 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         name (``[g]``, ``[m/s^2]``), m/s² if it has none.
     use
         Only these model channels (labels or short names); default: every channel found.
+    keyphasor, keyphasor_angle
+        Column of a once-per-revolution pulse and the crank angle of its rising edges [rad]
+        (:mod:`~xh_dae.estimation.keyphasor`); the crank angle of every sample follows from it.
+    pressure, pressure_crank_end, pressure_units
+        Columns of the measured head-end (and crank-end) cylinder pressure, absolute; their unit
+        ``"Pa"``, ``"bar"`` or ``"psi"`` from the column names or ``pressure_units``.
 
     Returns
     -------
@@ -411,7 +458,12 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
                             "map a column with --channel MODEL=CSV")
     if ca_name is None and C.CRANK_ANGLE in header:
         ca_name = C.CRANK_ANGLE
-    missing = [n for n in [time_name, *wanted.values()] + ([ca_name] if ca_name else [])
+    if keyphasor is not None and ca_name is not None:
+        log.info("%s: crank angles from the keyphasor %r, not from the column %r", name, keyphasor, ca_name)
+        ca_name = None
+    extra = {k: v for k, v in ((C.KEYPHASOR, keyphasor), (C.P_HEAD, pressure), (C.P_CRANK, pressure_crank_end))
+             if v is not None}
+    missing = [n for n in [time_name, *wanted.values()] + ([ca_name] if ca_name else []) + list(extra.values())
                if n not in header]
     if not wanted and not missing:
         missing = [f"an acceleration channel ({' or '.join(map(repr, MODEL_CHANNELS))})"]
@@ -431,10 +483,13 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
                    f"read as {accel_units}")
             log.warning(msg)
             warnings.append(msg)
+    p_units = _pressure_units(name, {k: v for k, v in extra.items() if k != C.KEYPHASOR}, pressure_units)
     # ---- numbers
-    cols = read([time_name, *wanted.values()] + ([ca_name] if ca_name else []))
+    cols = read(list(dict.fromkeys([time_name, *wanted.values()] + ([ca_name] if ca_name else [])
+                                   + list(extra.values()))))
     t = cols[time_name]
     data = {label: cols[col] for label, col in wanted.items()}
+    aux = {label: cols[col] for label, col in extra.items()}
     ca = cols[ca_name] if ca_name else None
     del cols
     n = t.size
@@ -468,6 +523,7 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         m = math.floor((t[-1] - t[0]) / med + 1e-9) + 1
         tu = t[0] + med * np.arange(m)
         data = {k: np.interp(tu, t, v) for k, v in data.items()}
+        aux = {k: np.interp(tu, t, v) for k, v in aux.items()}
         if ca is not None:
             ca = np.interp(tu, t, np.unwrap(np.radians(ca)))
             ca = np.degrees(ca)
@@ -482,6 +538,21 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         # a uniform grid to round-off: rebuild it exactly (CSV rounding of the time column)
         t = t[0] + (t[-1] - t[0]) * np.arange(n) / (n - 1)
     theta = np.unwrap(np.radians(ca)) if ca is not None else None
+    kp = None
+    if keyphasor is not None:
+        from .keyphasor import Keyphasor
+
+        kp = Keyphasor.from_signal(t, aux.pop(C.KEYPHASOR), keyphasor_angle, keyphasor, name)
+        theta = kp.crank_angle(t)
+    pressures = {}
+    for label, values in aux.items():
+        bad = np.flatnonzero(values < 0)
+        if bad.size:
+            raise DataError(f"{name}: negative pressure {values[bad[0]]:g} {p_units[label]} in column "
+                            f"{extra[label]!r} at row(s) {_rows(bad)}",
+                            "pressures are absolute: add the atmospheric pressure to gauge readings "
+                            "(1.01325 bar, 14.696 psi)")
+        pressures[label] = values * PRESSURE_UNITS[p_units[label]]
     if period is not None:
         covered = n * (t[1] - t[0])
         if covered < period * (1 - 1e-6):
@@ -491,7 +562,15 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
                             f"({per_rev:.0f} samples at {1 / (t[1] - t[0]):.6g} Hz)",
                             "record at least one full revolution (better two or more), or check "
                             "speed_rpm (--set speed_rpm=...)")
-        if theta is not None:
+        if kp is not None:
+            omega, speed = 2 * math.pi / period, float(np.mean(kp.speeds))
+            if abs(speed - omega) > KEYPHASOR_SPEED_WARNING * omega:
+                msg = (f"{name}: the keyphasor gives a mean speed of {speed * 30 / math.pi:.6g} rpm, the "
+                       f"parameter set {omega * 30 / math.pi:.6g} rpm; the fit runs the model at its window's "
+                       "measured speed (one pulse per revolution? check --keyphasor)")
+                log.warning(msg)
+                warnings.append(msg)
+        elif theta is not None:
             slope = np.polyfit(t - t[0], theta, 1)[0]
             omega = 2 * math.pi / period
             if abs(slope - omega) > 0.01 * omega:
@@ -503,9 +582,39 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     cols = {C.TIME: time_name, **{k: v for k, v in wanted.items()}}
     if ca_name:
         cols[C.CRANK_ANGLE] = ca_name
+    cols.update(extra)
     kinds = set(units.values())
     unit_text = kinds.pop() if len(kinds) == 1 else ", ".join(f"{k}: {u}" for k, u in units.items())
-    return Dataset(t, data, theta, name, digest, cols, unit_text, resampled, warnings, clock)
+    return Dataset(t, data, theta, name, digest, cols, unit_text, resampled, warnings, clock,
+                   keyphasor=kp, pressures=pressures)
+
+
+#: relative difference of the keyphasor's mean speed from the parameter set's that is warned about
+KEYPHASOR_SPEED_WARNING = 0.05
+
+
+def _pressure_units(name: str, columns: dict, units: str | None) -> dict:
+    """The unit of every pressure column: its name's (``p_head [bar]``) or ``units``; they must agree."""
+    from ..errors import UsageError
+    from ..physics.pressure_card import UNITS, unit_in_name
+
+    if units is not None and units not in UNITS:
+        raise UsageError(f"--pressure-units {units!r} is not a pressure unit", "use one of: " + ", ".join(UNITS))
+    out = {}
+    for label, col in columns.items():
+        own = unit_in_name(col)
+        if own is not None and own not in UNITS:
+            raise DataError(f"{name}: pressure column {col!r} has an unknown unit",
+                            f"name the unit as one of {', '.join(UNITS)} ('{col.split('[')[0].strip()} [bar]'), "
+                            "or give --pressure-units")
+        if own and units and own != units:
+            raise UsageError(f"--pressure-units {units} contradicts the column {col!r}",
+                             "drop --pressure-units (the column names the unit) or fix the column name")
+        if not own and not units:
+            raise DataError(f"{name}: pressure column {col!r} names no unit",
+                             "give --pressure-units Pa|bar|psi (absolute) or name it e.g. 'p_head [bar]'")
+        out[label] = own or units
+    return out
 
 
 #: likely units of a time column whose rate is out of range: name, factor to seconds

@@ -166,6 +166,8 @@ class Problem:
                                                             is not None else
                                                             self.omega * (dataset.time - dataset.time[0]),
                                                             self.omega)
+        if getattr(simulator, "absolute_time", False):  # a measured drive: the samples' own times, no folding
+            self._fixed_fold = (np.asarray(dataset.time, dtype=float), np.arange(dataset.n))
         self._runner = None
         self.lowpass_hz: float | None = None
         self._sos = None
@@ -370,7 +372,7 @@ class Problem:
     def _fd_columns(self, u, base: Evaluation, phys) -> np.ndarray:
         pts = self._fd_points(u, phys)
         cols = np.zeros((self.n_residuals, len(phys)))
-        if self.workers and self.workers > 1 and len(pts) > 1:
+        if self.workers and self.workers > 1 and len(pts) > 1 and not getattr(self.sim, "absolute_time", False):
             results = self._parallel_residuals([v for _, _, v in pts])
         else:
             results = [self.evaluate(v, rates=False) for _, _, v in pts]

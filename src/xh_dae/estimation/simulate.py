@@ -77,6 +77,18 @@ class SimOutput:
     outputs: dict = field(default_factory=dict)
 
 
+@dataclass
+class _Run:
+    """What one DAE run starts from: output grid [s], initial state, parameter values."""
+
+    omega: float
+    period: float
+    grid: np.ndarray
+    initial: object
+    values: dict
+
+
+
 def fold(theta: np.ndarray, omega: float, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Crank angles -> (strictly increasing times in one revolution, index back to the samples).
 
@@ -132,13 +144,20 @@ class Simulator:
         Compiled C code (cached on disk) when possible.
     guide
         ``"contact"`` (the fit's model) or ``"bilateral"``.
+    drive
+        A :class:`~xh_dae.physics.drive.SpeedProfile` (``xh-synth --speed-variation``), or None
+        for the constant speed of ``speed_rpm`` (the fit's model). With a profile, times are the
+        DAE's own (no folding makes sense: the motion is not periodic in one revolution).
     """
 
     def __init__(self, params, rod_modes: int = DEFAULT_ROD_MODES, rtol: float = DEFAULT_RTOL,
                  atol="scaled", warmup: int = DEFAULT_WARMUP,
-                 linear_solver: str | None = "qr", compiled="auto", guide: str = "contact"):
-        self.structure = structure_of(params, guide, rod_modes)
-        self.dae = compressor_dae(params, guide, rod_modes)
+                 linear_solver: str | None = "qr", compiled="auto", guide: str = "contact", drive=None):
+        self.structure = structure_of(params, guide, rod_modes, drive=drive)
+        self.dae = compressor_dae(params, guide, rod_modes, drive=drive)
+        self.drive = self.structure.drive
+        #: a measured drive (:class:`~xh_dae.physics.drive.SplineDrive`): times are record times
+        self.absolute_time = bool(getattr(self.drive, "absolute_time", False))
         self.rod_modes, self.guide = int(rod_modes), guide
         self.rtol = float(rtol)
         if isinstance(atol, str):
@@ -176,9 +195,19 @@ class Simulator:
 
     def settings(self) -> dict:
         """What the simulations are run with (for ``fit.json``)."""
-        return {"model": "dae", "guide": self.guide, "rod_modes": self.rod_modes, "rtol": self.rtol,
-                "atol": self.atol_label, "warmup_revolutions": self.warmup,
-                "linear_solver": self.linear_solver, "compiled": self.compiled}
+        out = {"model": "dae", "guide": self.guide, "rod_modes": self.rod_modes, "rtol": self.rtol,
+               "atol": self.atol_label, "warmup_revolutions": self.warmup,
+               "linear_solver": self.linear_solver, "compiled": self.compiled}
+        if self.drive is not None:
+            out["drive"] = self.drive.to_dict()
+        return out
+
+    def crank_angle(self, pset, dae_times):
+        """The drive's crank angle θ_d [rad] at DAE times ``dae_times`` [s] (warm-up included; for a
+        measured drive, record times)."""
+        omega = crank_speed(pset)
+        t = np.asarray(dae_times, dtype=float)
+        return self.drive.angle(t, omega) if self.drive is not None else omega * t
 
     def prepare(self) -> bool:
         """Compile (or load from the disk cache) the model's code; True if compiled."""
@@ -191,12 +220,21 @@ class Simulator:
         return opts
 
     def _setup(self, pset, times, extra: int = 0):
+        """DAE output grid, initial state and parameter values of a run over ``times``."""
         omega = crank_speed(pset)
         period = 2 * math.pi / omega
         t = np.asarray(times, dtype=float)
-        grid = (self.warmup + extra) * period + t
-        ini = quasi_static_start(pset, self.structure)
-        return omega, period, grid, ini
+        warm = (self.warmup + extra) * period
+        values = parameter_values(pset)
+        if not self.absolute_time:
+            return _Run(omega, period, warm + t, quasi_static_start(pset, self.structure), values)
+        # a measured drive: ``times`` are record times; the run starts ``warm`` before the first
+        # one, on the quasi-static solution at the drive's angle and speed there
+        start = float(t[0]) - warm
+        values["drive_time"] = start
+        at_start = pset.updated(speed_rpm=float(self.drive.speed(start)) * 30 / math.pi)
+        ini = quasi_static_start(at_start, self.structure, float(self.drive.angle(start)))
+        return _Run(omega, period, t - start, ini, values)
 
     def simulate(self, pset, times, channels, rates: bool = False, outputs=()) -> SimOutput:
         """Channels at ``times`` [s] counted from the start of the reported revolution.
@@ -207,7 +245,9 @@ class Simulator:
             :class:`~xh_dae.parameters.ParameterSet` to simulate.
         times
             Strictly increasing times ≥ 0 (may extend over several revolutions: then those
-            revolutions are simulated as they are, without folding).
+            revolutions are simulated as they are, without folding); with a measured drive
+            (:class:`~xh_dae.physics.drive.SplineDrive`) record times, the run starting
+            ``warmup`` mean periods before the first.
         channels
             Model column labels (``"a_y3 [m/s^2]"``, ``"a3 [m/s^2]"``).
         rates
@@ -220,10 +260,13 @@ class Simulator:
         SolverError, ParameterError
             When the simulation fails (the caller decides what a failure means).
         """
-        omega, _, grid, ini = self._setup(pset, times)
+        run = self._setup(pset, times)
+        grid, ini, values = run.grid, run.initial, run.values
+        origin = values.get("drive_time", 0.0)
         wall = time.perf_counter()
-        sol = self.dae.solve(grid, ini.q, ini.v, parameter_values(pset), t0=0.0, fixed=("theta",),
-                             crank_angle_deg=lambda tt: math.degrees(math.fmod(omega * tt, 2 * math.pi)),
+        sol = self.dae.solve(grid, ini.q, ini.v, values, t0=0.0, fixed=("theta",),
+                             crank_angle_deg=lambda tt: math.degrees(math.fmod(float(
+                                 self.crank_angle(pset, tt + origin)), 2 * math.pi)),
                              **self._options())
         out = {ch: sol.a[:, self._coord[ch]].copy() for ch in channels}
         rate = None
@@ -232,7 +275,7 @@ class Simulator:
             fn = _rate_function(self.dae).map(n, "serial")
             X = np.concatenate([sol.q, sol.v, sol.aux], axis=1).T
             Z = np.concatenate([sol.a, sol.lam], axis=1).T
-            pv = self.dae.parameter_vector(parameter_values(pset))
+            pv = self.dae.parameter_vector(values)
             P = np.repeat(pv.reshape(-1, 1), n, axis=1)
             zd = np.asarray(fn(grid.reshape(1, -1), X, Z, P))
             rate = {ch: zd[self._coord[ch]].copy() for ch in channels}
@@ -259,11 +302,12 @@ class Simulator:
         :attr:`sensitivity_extra_warmup` (1) more revolution than :meth:`simulate` — the same
         periodic revolution, one later.
         """
-        _, _, grid, ini = self._setup(pset, times, self.sensitivity_extra_warmup)
+        run = self._setup(pset, times, self.sensitivity_extra_warmup)
+        grid, ini = run.grid, run.initial
         S = self.sensitivity_dae(tuple(wrt))
         opts = self._options()  # per-state atol: SensitivityDAE gives each sensitivity column its state's
         wall = time.perf_counter()
-        sol, sens = S.solve(grid, ini.q, ini.v, parameter_values(pset), t0=0.0, fixed=("theta",), **opts)
+        sol, sens = S.solve(grid, ini.q, ini.v, run.values, t0=0.0, fixed=("theta",), **opts)
         out = {ch: sol.a[:, self._coord[ch]].copy() for ch in channels}
         jac = {ch: sens.a[:, self._coord[ch], :].copy() for ch in channels}
         stats = {"wall_s": time.perf_counter() - wall, "nsteps": int(sol.stats.get("nsteps", 0)),

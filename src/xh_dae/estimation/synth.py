@@ -17,6 +17,15 @@ Noise: independent Gaussian white noise on each channel with standard deviation
 ``bias`` per channel. The crank-angle column (a key-phasor) is written unless
 ``crank_angle=False``.
 
+Varying speed and keyphasor: with ``speed_variation`` F > 0 the DAE is driven by the prescribed
+:class:`~xh_dae.physics.drive.SpeedProfile` (speed ω̄(1 + F sin(ω̄t/K)), K = ``speed_period``
+revolutions) through the warm-up and the sampled revolutions as they are — not a resampled
+constant-speed run; the crank-angle column is then the drive's angle at each sample. ``keyphasor``
+adds ``keyphasor [V]``: a 5-V pulse, one per revolution, whose rising edge crosses 2.5 V exactly
+when θ crosses ``keyphasor_angle`` + 2πk (linear ramps of :data:`KEYPHASOR_RAMP_DEG` on either
+side, high for :data:`KEYPHASOR_WIDTH_DEG`); the truth lists the pulse times and the speed of
+every revolution between them.
+
 Pressure: a parameter set with a ``pressure_card`` drives the model with the card's pressures;
 ``write_pressure=True`` adds the model's cylinder pressures at every sample (``p_head [Pa]`` and,
 double-acting, ``p_crank [Pa]``; the DAE's own outputs, noise-free).
@@ -37,13 +46,17 @@ from .dataset import MODEL_CHANNELS, channel_label
 from .simulate import Simulator
 
 DEFAULT_CHANNELS = (C.A_Y3, C.A3)
+#: keyphasor pulse written by ``keyphasor=True``: high level [V], crank angle it stays high,
+#: crank angle of each linear ramp [deg] (mid-level crossing at the keyphasor angle)
+KEYPHASOR_VOLTS, KEYPHASOR_WIDTH_DEG, KEYPHASOR_RAMP_DEG = 5.0, 20.0, 2.0
 
 
 def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_000.0,
                cycles: float = 2, phase: float = 0.0, bias: Mapping | float | None = None,
                channels: Sequence[str] = DEFAULT_CHANNELS, rod_modes: int = 4, rtol: float = 1e-10,
-               warmup: int = 3, crank_angle: bool = True, compiled="auto", write_pressure: bool = False
-               ) -> tuple[pd.DataFrame, dict]:
+               warmup: int = 3, crank_angle: bool = True, compiled="auto", write_pressure: bool = False,
+               speed_variation: float = 0.0, speed_period: float | None = None, keyphasor: bool = False,
+               keyphasor_angle: float = 0.0) -> tuple[pd.DataFrame, dict]:
     """Simulate, add noise, and return the CSV table and the truth (module doc).
 
     Parameters
@@ -70,6 +83,10 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         Write the ``crank angle [deg]`` column.
     write_pressure
         Write the model's cylinder pressures per sample (module doc).
+    speed_variation, speed_period
+        Relative swing F of the crank speed and its period in revolutions (module doc; 0: constant).
+    keyphasor, keyphasor_angle
+        Write the ``keyphasor [V]`` pulse column; crank angle of its rising edge [rad].
 
     Returns
     -------
@@ -94,7 +111,12 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
     t = np.arange(n) / rate
     phase = float(phase)
     shift = np.mod(phase, 2 * math.pi) / omega
-    sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, compiled=compiled)
+    drive = None
+    if speed_variation:
+        from ..physics.drive import DEFAULT_PERIOD_REVOLUTIONS, SpeedProfile
+
+        drive = SpeedProfile(float(speed_variation), float(speed_period or DEFAULT_PERIOD_REVOLUTIONS))
+    sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, compiled=compiled, drive=drive)
     double = bool(params["double_acting"])
     pressures = (("p_he", "p_ce") if double else ("p_he",)) if write_pressure else ()
     res = sim.simulate(params, t + shift, labels, outputs=pressures)
@@ -107,8 +129,14 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
     else:
         biases = {lb: float(bias) for lb in labels}
     cols = {C.TIME: t}
+    t_dae = warmup * period + shift  # DAE time of the first sample
+    theta = sim.crank_angle(params, t + t_dae)  # = omega t + phase (mod 2 pi) at constant speed
     if crank_angle:
-        cols[C.CRANK_ANGLE] = np.degrees(np.mod(omega * t + phase, 2 * math.pi))
+        cols[C.CRANK_ANGLE] = np.degrees(np.mod(theta, 2 * math.pi))
+    pulses = None
+    if keyphasor:
+        cols[C.KEYPHASOR] = keyphasor_signal(theta, keyphasor_angle)
+        pulses = _pulse_times(sim, params, keyphasor_angle, t_dae, t[-1] + t_dae) - t_dae
     sigma = {}
     for lb in labels:
         rms = float(np.sqrt(np.mean(clean[lb] ** 2)))
@@ -135,7 +163,32 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         "crank_angle_column": bool(crank_angle),
         "pressure_columns": [c for c in (C.P_HEAD, C.P_CRANK) if c in cols],
         "pressure_card": None if params.get("pressure_card") is None else params["pressure_card"].to_dict(),
+        "speed_variation": None if drive is None else drive.to_dict(),
+        "keyphasor": None if pulses is None else {
+            "column": C.KEYPHASOR, "angle_deg": math.degrees(keyphasor_angle), "pulse_times_s": pulses,
+            "speed_per_revolution_rpm": 60.0 / np.diff(pulses) if pulses.size > 1 else []},
         "model": sim.settings(),
         "parameter_set": params.to_dict(),
     }
     return table, truth
+
+
+def keyphasor_signal(theta, angle: float) -> np.ndarray:
+    """The keyphasor pulse [V] at crank angles ``theta`` [rad] (module doc).
+
+    The level rises linearly over :data:`KEYPHASOR_RAMP_DEG` centred on ``angle`` + 2πk (so it
+    crosses half the high level there), stays high for :data:`KEYPHASOR_WIDTH_DEG` and falls.
+    """
+    psi = np.mod(np.asarray(theta, dtype=float) - angle + math.pi, 2 * math.pi) - math.pi  # (-pi, pi]
+    ramp, width = math.radians(KEYPHASOR_RAMP_DEG), math.radians(KEYPHASOR_WIDTH_DEG)
+    up = np.clip(0.5 + psi / ramp, 0.0, 1.0)
+    down = np.clip(0.5 + (width - psi) / ramp, 0.0, 1.0)
+    return KEYPHASOR_VOLTS * up * down
+
+
+def _pulse_times(sim, params, angle: float, t0: float, t1: float) -> np.ndarray:
+    """DAE times in [t0, t1] at which the drive's θ crosses ``angle`` + 2πk."""
+    from ..physics.drive import SpeedProfile
+
+    drive = sim.drive if sim.drive is not None else SpeedProfile(0.0)  # F = 0: θ = ω t
+    return drive.crossing_times(angle, t0, t1, crank_speed(params))

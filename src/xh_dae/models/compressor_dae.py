@@ -8,12 +8,19 @@ chosen so that each is a force users want to see):
 ================  ===================================  =========================================
 constraint        g(q, t) = 0                          multiplier
 ================  ===================================  =========================================
-``drive``         ω t − θ                              drive torque on the crank [N m]
+``drive``         θ_d(t) − θ                           drive torque on the crank [N m]
 ``conrod_x``      r cos θ + l cos φ − x3               conrod force on the crosshead along +x [N]
 ``conrod_y``      r sin θ − l sin φ − y3               conrod force on the crosshead along +y [N]
 ``guide``         −(y3 + d)        (bilateral only)    guide normal force on the crosshead, up [N]
 ``rod_tip``       q_1 − y3         (N ≥ 1)             rod-tip force on the crosshead, up [N]
 ================  ===================================  =========================================
+
+The drive θ_d(t) is ω t (constant speed, the paper's and the default) or, with a
+:class:`~xh_dae.physics.drive.SpeedProfile` (``drive=``, a structural option like the pressure
+card: its two numbers are constants of the equations), the slowly varying speed of
+:mod:`~xh_dae.physics.drive` about the mean ω of ``speed_rpm``; or, with a
+:class:`~xh_dae.physics.drive.SplineDrive`, the angle a keyphasor measured, in record time
+``t + drive_time`` (``drive_time`` a parameter of that model only).
 
 The loop closure carries the crosshead's vertical position y3, so the subsidence is *where the
 guide is*: bilateral mode holds y3 = −d exactly (the paper's model), contact mode lets the
@@ -22,8 +29,8 @@ contacts (:mod:`~xh_dae.physics.contact`).
 
 Inertia: the horizontal reciprocating mass ``m3`` on x3; the vertical crosshead mass ``m_c`` on
 y3; the rod's distributed mass through its modal mass matrix (its tip moves with y3, so it adds to
-the vertical inertia); the conrod is massless and the crank is driven at constant speed, as in the
-paper. Forces: the gas force −F_h on x3 (:mod:`~xh_dae.physics.gas`, the same code as the
+the vertical inertia); the conrod is massless and the crank is driven (at constant speed by
+default, as in the paper). Forces: the gas force −F_h on x3 (:mod:`~xh_dae.physics.gas`, the same code as the
 quasi-static model), the guide contacts and optional friction, optional gravity, and the rod.
 
 Rod: with N ≥ 1 functions, the rod's kinetic and strain energies (depending on the free length
@@ -75,16 +82,23 @@ class Structure:
     energy: bool
     switches: tuple  # (name, value) of the structural parameters
     pressure_card: object = None  # its values are constants of the equations (one library per card)
+    drive: object = None  # a SpeedProfile (None: constant speed, the default model unchanged)
 
     @property
     def name(self) -> str:
         sw = "-".join(f"{v}" for _, v in self.switches)
         card = f"_card{self.pressure_card.digest[:12]}" if self.pressure_card is not None else ""
-        return f"compressor_{self.guide}_n{self.rod_modes}{'_e' if self.energy else ''}_{sw}{card}"
+        drive = f"_{self.drive.name}" if self.drive is not None else ""
+        return f"compressor_{self.guide}_n{self.rod_modes}{'_e' if self.energy else ''}_{sw}{card}{drive}"
 
 
-def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False) -> Structure:
-    """The :class:`Structure` of a model for ``params`` and the structural options."""
+def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False,
+                 drive=None) -> Structure:
+    """The :class:`Structure` of a model for ``params`` and the structural options.
+
+    ``drive``: a :class:`~xh_dae.physics.drive.SpeedProfile`, or None for constant speed; a
+    profile with zero swing is constant speed too (the default model and its compiled code).
+    """
     if guide not in GUIDES:
         from ..errors import UsageError
         raise UsageError(f"unknown guide model {guide!r}", f"use one of: {', '.join(GUIDES)}")
@@ -92,7 +106,8 @@ def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: boo
         from ..errors import UsageError
         raise UsageError(f"--rod-modes {rod_modes} is out of range", "use 0 (static rod) to 12")
     return Structure(guide, int(rod_modes), bool(energy),
-                     tuple((k, params[k]) for k in STRUCTURAL), params.get("pressure_card"))
+                     tuple((k, params[k]) for k in STRUCTURAL), params.get("pressure_card"),
+                     drive if drive is not None and getattr(drive, "fraction", 1) > 0 else None)
 
 
 def _numeric_names() -> list[str]:
@@ -117,7 +132,11 @@ def build_mechanism(structure: Structure) -> Mechanism:
     dc = dead_centres(p)
 
     # ---- constraints (multiplier = the force named in the module table)
-    lam_drive = mech.add_constraint("drive", w * t - th)
+    t_drive = t
+    if getattr(structure.drive, "absolute_time", False):  # a measured drive: record time = t + drive_time
+        t_drive = t + mech.add_parameter("drive_time", default=0.0, unit="s")
+    theta_d = structure.drive.angle(t_drive, w) if structure.drive is not None else w * t
+    lam_drive = mech.add_constraint("drive", theta_d - th)
     lam_x = mech.add_constraint("conrod_x", r * ca.cos(th) + l * ca.cos(phi) - x3)
     lam_y = mech.add_constraint("conrod_y", r * ca.sin(th) - l * ca.sin(phi) - y3)
     lam_guide = mech.add_constraint("guide", -(y3 + d)) if structure.guide == "bilateral" else None
@@ -193,7 +212,7 @@ def build_mechanism(structure: Structure) -> Mechanism:
     if p["double_acting"]:
         outs["p_ce"] = p_ce
     if structure.energy:
-        p_drive = lam_drive * w
+        p_drive = lam_drive * (structure.drive.speed(t_drive, w) if structure.drive is not None else w)
         p_gas = -f_h * vx3
         for name, rate in (("W_drive", p_drive), ("W_gas", p_gas), ("D_contact", d_contact),
                            ("D_rod", p_rod_damp), ("W_friction", p_fric)):
@@ -223,9 +242,10 @@ def _built(structure: Structure) -> MechanismDAE:
     return build_mechanism(structure).build()
 
 
-def compressor_dae(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False) -> MechanismDAE:
+def compressor_dae(params, guide: str = "contact", rod_modes: int = 4, energy: bool = False,
+                   drive=None) -> MechanismDAE:
     """The built DAE for ``params``' structure (cached in the process; code cached on disk)."""
-    return _built(structure_of(params, guide, rod_modes, energy))
+    return _built(structure_of(params, guide, rod_modes, energy, drive))
 
 
 @dataclass

@@ -55,6 +55,8 @@ TWO_PI = 2.0 * math.pi
 UNITS = {"Pa": 1.0, "bar": 1.0e5, "psi": 6894.757293168361}
 
 ANGLE_COLUMN = "crank angle [deg]"
+#: most crank-angle bins of a card built from samples (:meth:`PressureCard.from_samples`): 0.25 deg
+MAX_SAMPLE_BINS = 1440
 HEAD, CRANK = "p_head", "p_crank"
 
 
@@ -64,6 +66,18 @@ def _unit_name(text: str) -> str | None:
         if text.strip().lower() == u.lower():
             return u
     return None
+
+
+def unit_in_name(column: str) -> str | None:
+    """The unit in brackets of a column name, canonical if known (``"p_head [bar]"`` -> ``"bar"``).
+
+    Returns None if the name has no brackets; an unknown unit is returned as written (not in
+    :data:`UNITS`), for the caller's message.
+    """
+    if "[" not in column:
+        return None
+    text = column[column.index("[") + 1:column.rindex("]")] if "]" in column else ""
+    return _unit_name(text) or text
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,8 +260,8 @@ class PressureCard:
         for k in (HEAD, CRANK):
             c = names.get(k)
             if c is not None and "[" in c:
-                u = _unit_name(c[c.index("[") + 1:c.rindex("]")] if "]" in c else "")
-                if u is None:
+                u = unit_in_name(c)
+                if u not in UNITS:
                     raise DataError(f"pressure card {path}: column {c!r} has an unknown unit",
                                     f"write the unit as one of {', '.join(UNITS)}, e.g. '{k} [bar]'")
                 header_units.add(u)
@@ -276,6 +290,50 @@ class PressureCard:
         return cls.from_arrays(rows["angle"], rows[HEAD], rows.get(CRANK), unit, source=str(path.resolve()),
                                file_sha256=hashlib.sha256(raw).hexdigest(), lines=lines[1:],
                                label=f"pressure card {path}")
+
+    @classmethod
+    def from_samples(cls, theta, p_head, p_crank=None, *, bins: int | None = None,
+                     label: str = "the measured pressures") -> PressureCard:
+        """A card from pressures sampled at crank angles ``theta`` [rad] over any number of revolutions.
+
+        The ensemble over the revolutions: the samples are sorted into ``bins`` equal crank-angle
+        bins of [0, 2π) (default: one per sample of a revolution, at most :data:`MAX_SAMPLE_BINS`),
+        and each non-empty bin becomes one card row, at the mean angle and the mean pressure of its
+        samples — so that a fit's one simulated, periodic revolution is driven by the pressure the
+        record shows at each angle, averaged over its revolutions (cycle-to-cycle scatter averages out).
+
+        Parameters
+        ----------
+        theta
+            Unwrapped or wrapped crank angles of the samples [rad].
+        p_head, p_crank
+            Absolute pressures [Pa] per sample; ``p_crank`` optional (double-acting).
+        bins
+            Number of crank-angle bins.
+        label
+            What messages call the pressures.
+
+        Raises
+        ------
+        DataError
+            Fewer than 4 non-empty bins, or any check of :meth:`from_arrays`.
+        """
+        th = np.asarray(theta, dtype=float).ravel()
+        w = th - TWO_PI * np.floor(th / TWO_PI)
+        revolutions = max((th.max() - th.min()) / TWO_PI, 1.0)
+        nb = int(bins) if bins is not None else int(min(MAX_SAMPLE_BINS, max(4, th.size / revolutions)))
+        j = np.minimum((w / TWO_PI * nb).astype(np.int64), nb - 1)
+        count = np.bincount(j, minlength=nb)
+        keep = count > 0
+
+        def mean(v):
+            return (np.bincount(j, weights=np.asarray(v, dtype=float).ravel(), minlength=nb)[keep] / count[keep])
+
+        if np.count_nonzero(keep) < 4:
+            raise DataError(f"{label}: samples at {np.count_nonzero(keep)} crank-angle bin(s) only",
+                            "a pressure card needs samples over one full revolution")
+        return cls.from_arrays(np.degrees(mean(w)), mean(p_head), None if p_crank is None else mean(p_crank),
+                               "Pa", label=label)
 
     # ---- identity ---------------------------------------------------------------------
     @functools.cached_property
