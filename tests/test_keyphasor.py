@@ -224,3 +224,38 @@ def test_pressure_and_keyphasor_option_errors(tmp_path, capsys, unit, argv, code
 def test_batch_refuses_keyphasor(tmp_path, capsys):
     assert fit_main(["--batch", str(tmp_path / "*.csv"), "--keyphasor", "k"]) == 2
     assert "single file" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- the DAE at a varying speed
+def test_synth_speed_variation_drives_the_dae_and_writes_the_keyphasor(default_params):
+    """The DAE turns at the prescribed speed: its horizontal acceleration is the closed-form
+    kinematics at varying speed, a3 = x3''(θ) θ̇² + x3'(θ) θ̈ (x3' = v3/ω, x3'' = a3/ω² of
+    :func:`~xh_dae.physics.kinematics.crosshead_kinematics` at any ω), not the constant-speed
+    a3 at the same angles; and the keyphasor written rises where the drive crosses the angle."""
+    from xh_dae.estimation.synth import synthesize
+    from xh_dae.physics.kinematics import crosshead_kinematics
+
+    table, truth = synthesize(default_params, noise=0.0, rate=5000.0, cycles=3, speed_variation=0.03,
+                              speed_period=3.0, keyphasor=True, keyphasor_angle=math.radians(45))
+    prof = SpeedProfile(0.03, 3.0)
+    t = table[C.TIME].to_numpy()
+    t_dae = t + 3 * 60 / 496  # three warm-up revolutions of the mean period
+    theta = prof.angle(t_dae, OMEGA)
+    assert np.max(np.abs(np.radians(table[C.CRANK_ANGLE].to_numpy()) - np.mod(theta, 2 * np.pi))) < 1e-9
+    w = prof.speed(t_dae, OMEGA)
+    h = 1e-6
+    wdot = (prof.speed(t_dae + h, OMEGA) - prof.speed(t_dae - h, OMEGA)) / (2 * h)
+    k = crosshead_kinematics(theta, default_params, omega=1.0)  # x3'(θ), x3''(θ)
+    a3_varying = k.a3 * w ** 2 + k.v3 * wdot
+    a3_constant = crosshead_kinematics(theta, default_params).a3
+    a3 = table[C.A3].to_numpy()
+    scale = np.max(np.abs(a3_varying))
+    # median: the impacts kick x3 through the conrod (spikes of up to 12 % of the peak at a few samples)
+    med_varying = np.median(np.abs(a3 - a3_varying))
+    med_constant = np.median(np.abs(a3 - a3_constant))
+    assert med_varying < 2e-3 * scale and med_constant > 10 * med_varying
+    kp = Keyphasor.from_signal(t, table[C.KEYPHASOR].to_numpy(), math.radians(45))
+    assert np.max(np.abs(kp.pulse_times - np.asarray(truth["keyphasor"]["pulse_times_s"]))) < 1e-7
+    print(f"a3 median off the varying-speed kinematics {med_varying:.3g}, off the constant-speed one "
+          f"{med_constant:.3g} m/s^2 (peak {scale:.4g})")
+    assert truth["speed_variation"] == {"fraction": 0.03, "period_revolutions": 3.0}

@@ -26,13 +26,14 @@ Run from the repository root::
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from xh_dae import columns as C
 from xh_dae import load_parameter_set
 from xh_dae.estimation.dataset import G0
 from xh_dae.estimation.synth import synthesize
-from xh_dae.io import write_csv, write_json
+from xh_dae.io import to_json, write_csv, write_json
 from xh_dae.physics.pressure_card import UNITS, PressureCard
 
 HERE = Path(__file__).resolve().parent
@@ -54,10 +55,12 @@ def main() -> None:
                                                                 "a3 [g]": "g", "p_head [bar]": "bar, absolute"},
                   "command": "python data/samples/make_monitor_record.py", "keyphasor_angle_deg": 0.0,
                   "pressure_card_file": "pressure_card_valve_losses.csv"})
+    # the card's source relative to this folder (the truth names no machine's paths)
+    truth = json.loads(to_json(truth).replace(str(HERE) + "/", ""))
     write_csv(CSV, out)
     write_json(TRUTH, truth)
     print(f"wrote {CSV} ({len(out)} samples, {truth['cycles']} revolutions) and {TRUTH}; "
-          f"speed per revolution {[round(v, 2) for v in truth['keyphasor']['speed_per_revolution_rpm']]} rpm, "
+          f"speed per revolution {[round(float(v), 2) for v in truth['keyphasor']['speed_per_revolution_rpm']]} rpm, "
           f"d = {truth['parameters']['subsidence']:.6g} m")
 
 

@@ -15,6 +15,9 @@ optional sensor gain (1 when not fitted) and
 second-difference estimator :func:`noise_level` (so channels of different size and noise get
 their statistical weight, and :math:`\sum r^2 \approx n` at the optimum).
 
+A keyphasor record's model is driven by the measured crank angle
+(:class:`~xh_dae.physics.drive.SplineDrive`) and simulated at the samples' own times, not folded.
+
 Band limit. :meth:`Problem.set_lowpass` passes the residual (and with it the Jacobian) of every
 channel through one zero-phase low-pass filter (Butterworth, order 4, forward and backward),
 :math:`r \to F r`. The optimiser uses it as a continuation: a fit of the band-limited residual
