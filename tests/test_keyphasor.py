@@ -259,3 +259,15 @@ def test_synth_speed_variation_drives_the_dae_and_writes_the_keyphasor(default_p
     print(f"a3 median off the varying-speed kinematics {med_varying:.3g}, off the constant-speed one "
           f"{med_constant:.3g} m/s^2 (peak {scale:.4g})")
     assert truth["speed_variation"] == {"fraction": 0.03, "period_revolutions": 3.0}
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--speed-variation", "0.7"], "must be in [0, 0.5)"),
+    (["--speed-variation", "0.02", "--speed-period", "0.5"], "must be >= 1 revolution"),
+])
+def test_synth_speed_option_errors(tmp_path, capsys, argv, words):
+    from xh_dae.cli.synth import main as synth_main
+
+    out = tmp_path / "s.csv"
+    assert synth_main([*argv, "--out", str(out)]) == 2
+    assert words in capsys.readouterr().err and not out.exists()

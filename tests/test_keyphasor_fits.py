@@ -38,7 +38,7 @@ def _bias(summary: dict, truth: dict) -> float:
 
 def test_speed_variation_bias_with_and_without_the_keyphasor(tmp_path):
     rec = tmp_path / "sv.csv"
-    assert synth_main(["--speed-variation", "0.02", "--keyphasor", "--no-crank-angle", "--cycles", "5",
+    assert synth_main(["--speed-variation", "0.02", "--keyphasor", "--no-crank-angle", "--cycles", "7",
                        "--seed", "3", "--out", str(rec), "-q"]) == 0
     truth = json.loads((tmp_path / "sv.truth.json").read_text())
     with_kp = _fit(rec, tmp_path / "kp", "--keyphasor", "keyphasor [V]")

@@ -18,6 +18,13 @@ the record; a record longer than the window also gets the revolution-to-revoluti
 estimates (``--spread BLOCKS``, default 8 blocks of ``--block-revolutions`` 1), in
 ``fit.json["d_spread"]`` and a panel of ``fit.png`` (:mod:`xh_dae.estimation.spread`).
 
+Keyphasor and measured pressure: ``--keyphasor COL`` (``--keyphasor-angle DEG``) takes the crank
+angle of every sample and the speed of every revolution from a once-per-revolution pulse column
+(:mod:`xh_dae.estimation.keyphasor`); the model is then driven by that measured angle. ``--pressure
+COL`` (``--pressure-crank-end COL``, ``--pressure-units``) drives the gas force by the measured
+cylinder pressures, as the window's pressure card (:mod:`xh_dae.estimation.measured`). Single
+files only (not ``--batch``).
+
 A summary table goes to stdout (``--json``: one JSON object). Exit codes: 0 the estimate can be
 trusted — converged, identifiable, and either explaining the data to the noise level or, with a
 model-adequacy warning on stderr and in ``fit.json`` (``model_adequacy``), confirmed by a second
@@ -92,9 +99,10 @@ def build_parser():
                    help="revolutions of the record fitted (crank period from the parameter set's speed; "
                         "default 2, a shorter record whole; 'all': the whole record, memory and time grow "
                         "with it)")
-    w.add_argument("--start-revolution", type=int, default=0, metavar="K",
+    w.add_argument("--start-revolution", type=int, default=None, metavar="K",
                    help="revolutions skipped before the fitted window, counted from 0 (default 0: the "
-                        "window starts at the first sample)")
+                        "window starts at the first sample; with --keyphasor revolutions run from pulse to "
+                        "pulse and the default is 2 when the record holds 2 more and 1 after the window)")
     w.add_argument("--spread", type=int, default=None, metavar="BLOCKS",
                    help="re-fit up to BLOCKS blocks of revolutions spread over the record, warm-started at "
                         "the estimate, and report the revolution-to-revolution spread of d in fit.json "

@@ -34,7 +34,7 @@ __all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "Dataset", "FitParamete
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
         contact=CONTACT_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
         linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
-        progress=None, revolutions=None, start_revolution: int = 0) -> FitResult:
+        progress=None, revolutions=None, start_revolution: int | None = None) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
     Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle

@@ -86,6 +86,10 @@ RATE_RANGE = (1e3, 1e6)
 #: revolutions a fit uses by default (``xh-fit --revolutions``): the records of the recovery study,
 #: of ``xh-synth`` and the shipped sample are 2 revolutions, fitted whole as before
 DEFAULT_REVOLUTIONS = 2
+#: revolutions skipped by default before the window of a keyphasor record (:meth:`Dataset.window`):
+#: on a ±2 % speed swing the model driven by the measured angle missed a noise-free record by
+#: 3.2, 1.3, 0.3 m/s² RMS (a_y3) on the windows from pulse 0, 1, 2 (the spline's end intervals)
+KEYPHASOR_DEFAULT_START = 2
 #: acceleration units in a column name, ``a_y3 [g]``
 ACCEL_UNITS = {"g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2", "m/s\u00b2": "m/s^2", "m s^-2": "m/s^2"}
 _MAX_LISTED = 8
@@ -268,7 +272,7 @@ class Dataset:
         # a sample within 1e-9 of a period of the boundary belongs to the later revolution
         return int(np.searchsorted(self.time - self.time[0], k * period - 1e-9 * period, side="left"))
 
-    def window(self, period: float, revolutions: int | str | None = None, start: int = 0) -> Dataset:
+    def window(self, period: float, revolutions: int | str | None = None, start: int | None = None) -> Dataset:
         """The samples of revolutions ``start`` ... ``start + revolutions - 1`` (counted from 0).
 
         Parameters
@@ -280,7 +284,10 @@ class Dataset:
             ``None`` (default): :data:`DEFAULT_REVOLUTIONS`, or everything from ``start`` when the
             record is shorter than that (a short record is fitted whole).
         start
-            Revolutions skipped from the first sample.
+            Revolutions skipped from the first sample (from the first pulse with a keyphasor).
+            ``None`` (default): 0; with a keyphasor :data:`KEYPHASOR_DEFAULT_START` if the record
+            holds that many revolutions besides the window and one more after it, so that the
+            warm-up turns as measured and the window is away from the angle spline's end intervals.
 
         Returns
         -------
@@ -297,6 +304,13 @@ class Dataset:
         """
         from ..errors import UsageError
 
+        if start is None:
+            start = 0
+            if self.keyphasor is not None:
+                n_win = DEFAULT_REVOLUTIONS if revolutions is None else (
+                    int(revolutions) if str(revolutions).strip().isdigit() else None)
+                if n_win is not None and self.complete_revolutions(period) >= KEYPHASOR_DEFAULT_START + n_win + 1:
+                    start = KEYPHASOR_DEFAULT_START
         if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or start < 0:
             raise UsageError(f"--start-revolution {start!r} must be an integer >= 0",
                              "revolutions are counted from 0 (the first revolution of the record)")
