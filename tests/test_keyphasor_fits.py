@@ -1,9 +1,10 @@
 """Fits of records with a varying speed and with measured pressure columns (issue 10; slow).
 
 * Speed varying by ±2 % (``xh-synth --speed-variation 0.02``, period 6 revolutions: revolutions
-  at 486.5, 491.2, 500.7, 505.5 rpm about the 496 rpm of the set), 5 % noise: fitted with
-  ``--keyphasor`` the model turns as the keyphasor measured and d is within 2 % of the truth;
-  with the keyphasor ignored (the set's constant speed and a fitted phase) the bias is larger.
+  at 486.6, 491.2, 500.7, 505.5, 501.0, 491.6 rpm about the 496 rpm of the set), 5 % noise: fitted
+  with ``--keyphasor`` (window from pulse 2, 503.1 rpm mean) the model turns as the keyphasor
+  measured and d is within 2 % of the truth (measured +0.04 %, χ² 0.90); with the keyphasor
+  ignored (the set's constant speed and a fitted phase) the bias is larger.
 * Gas force from the shipped card with valve losses and pulsation, its pressure written per
   sample: fitted with ``--pressure`` d is within 3 % of the truth; with the ideal polytropic
   cycle (the columns ignored) the bias is larger.

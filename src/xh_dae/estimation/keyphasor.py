@@ -13,19 +13,22 @@ passing a known angle :math:`\theta_K` (``--keyphasor-angle``, default 0 = head-
    pulse) or longer (a missing pulse), or more than that without a pulse at either end of the
    record: :class:`~xh_dae.errors.DataError` (exit code 3) naming the time of the bad pulse.
 3. **Crank angle** (:meth:`Keyphasor.crank_angle`). Pulse *k* is at :math:`\theta_K + 2\pi k`
-   (unwrapped); between pulses θ(t) is the monotone cubic (PCHIP) through them — its slope is the
-   speed, continuous from revolution to revolution — linear for two pulses; before the first and
-   after the last pulse θ continues at the end speed (less than one revolution, step 2).
-   The speed of revolution *k* is :math:`2\pi/(t_{k+1} - t_k)`.
+   (unwrapped); θ(t) is the not-a-knot cubic spline through them (:meth:`Keyphasor.spline`: C²,
+   its slope the speed, continuous from revolution to revolution; a line for two pulses, a
+   parabola for three), continued by its end pieces before the first and after the last pulse.
+   It was chosen over a monotone cubic (PCHIP) by measurement: on a ±2 % swing of period 6
+   revolutions the spline's largest error between the pulses was 0.23° against PCHIP's 0.47°,
+   0.003–0.02° away from the ends. Fitted windows run from pulse to pulse (the samples outside
+   the pulses are not fitted). The speed of revolution *k* is :math:`2\pi/(t_{k+1} - t_k)`.
 
-What a fit does with it (:func:`~xh_dae.estimation.fit`): the samples are placed at their
-measured crank angle (the angle domain) and the model runs at the window's mean measured speed.
-To first order in the speed deviations δω_k of the revolutions, the estimate's bias is
-:math:`(J^TJ)^{-1} J^T \sum_k \delta\omega_k\, \partial y/\partial\omega|_k`, and because every
-revolution has the same Jacobian rows in the angle domain, the sum is
-:math:`(\sum_k \delta\omega_k)(\ldots) = 0` at the mean speed: what remains is second order
-(measured in ``tests/test_keyphasor.py``). Running every revolution at its own speed would cost one
-simulation per revolution per residual evaluation instead of one.
+What a fit does with it (:func:`~xh_dae.estimation.fit`): the model is driven by this measured
+angle (:meth:`Keyphasor.drive`, a :class:`~xh_dae.physics.drive.SplineDrive` in the DAE's drive
+constraint) and simulated at the samples' own times; its ``speed_rpm`` is the window's mean speed.
+The cheaper angle domain — every sample at its measured angle on one revolution simulated at the
+window's mean speed, which cancels the speed deviations to first order in the least-squares
+normal equations — is not enough: the speed changes *within* a revolution, and on a noise-free
+±2 % record it left 2.3–8.5 m/s² RMS of the vertical acceleration unexplained (noise σ 1.07 m/s²
+at 5 %) where the measured drive leaves 0.3–3 (README, "Keyphasor, varying speed").
 """
 
 from __future__ import annotations
