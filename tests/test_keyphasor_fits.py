@@ -6,8 +6,10 @@
   measured and d is within 2 % of the truth (measured +0.04 %, χ² 0.90); with the keyphasor
   ignored (the set's constant speed and a fitted phase) the bias is larger.
 * Gas force from the shipped card with valve losses and pulsation, its pressure written per
-  sample: fitted with ``--pressure`` d is within 3 % of the truth; with the ideal polytropic
-  cycle (the columns ignored) the bias is larger.
+  sample: fitted with ``--pressure`` d is within 3 % of the truth (measured +0.03 %, χ² 1.004);
+  with the ideal polytropic cycle (the columns ignored) the bias is larger (+14.5 %, χ² 3.56).
+  The speed test measured −8.5 % (χ² 143.8) with the keyphasor ignored. Both tests took 24 min
+  on 2 shared cores.
 
 The truths are the ``xh-synth`` inputs; the figures measured are printed (``pytest -m slow -s``).
 """
