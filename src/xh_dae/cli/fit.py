@@ -174,7 +174,7 @@ def _add_measured_options(p) -> None:
     g.add_argument("--keyphasor", default=None, metavar="COL",
                    help="column of the once-per-revolution keyphasor pulse: the crank angle of every sample "
                         "and the speed of every revolution from its rising edges (mid-range threshold); the "
-                        "model runs at the fitted window's mean measured speed")
+                        "model is driven by that measured crank angle")
     g.add_argument("--keyphasor-angle", type=float, default=None, metavar="DEG",
                    help="crank angle at a rising edge of the keyphasor [deg] (default 0: head-end dead centre)")
     g.add_argument("--pressure", default=None, metavar="COL",

@@ -45,8 +45,8 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     window of ``revolutions`` revolutions from revolution ``start_revolution`` (counted from 0)
     is fitted, :meth:`Dataset.window` (default
     :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole). With a
-    keyphasor the model runs at the window's mean measured speed, with measured pressure columns
-    on the window's pressure card (:func:`~xh_dae.estimation.measured.measured_parameters`). See
+    keyphasor the model is driven by the measured crank angle (its ``speed_rpm`` the window's mean),
+    with measured pressure columns on the window's pressure card (:func:`~xh_dae.estimation.measured.measured_parameters`). See
     :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
     import math

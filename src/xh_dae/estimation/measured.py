@@ -1,14 +1,16 @@
 """The machine state a record measures, put into the fitted model's parameter set.
 
-* **Speed** (a keyphasor, :mod:`~xh_dae.estimation.keyphasor`): the model runs at the fitted
-  window's mean measured speed, ``speed_rpm`` = 30/π · (θ_last − θ_first)/(t_last − t_first), with
-  the samples at their measured crank angles (the first-order argument for the mean speed is in
-  the keyphasor module).
+* **Speed** (a keyphasor, :mod:`~xh_dae.estimation.keyphasor`): ``speed_rpm`` becomes the fitted
+  window's mean measured speed, 30/π · (θ_last − θ_first)/(t_last − t_first). The fit's model is
+  driven by the measured angle itself (:meth:`~xh_dae.estimation.keyphasor.Keyphasor.drive`);
+  the mean speed is what the parts that fold the window onto one revolution (the initialisation
+  scan, the spread) and the tolerances' scales use.
 * **Cylinder pressure** (``xh-fit --pressure COL``): the window's pressures become the model's
   pressure card, :meth:`~xh_dae.physics.pressure_card.PressureCard.from_samples` — the ensemble
-  over the window's revolutions in crank angle, because the fit simulates one periodic revolution
-  and places every sample on it by its crank angle; the gas force then goes through the one
-  gas-force code path like any card (:func:`~xh_dae.physics.gas.cylinder_pressures`).
+  over the window's revolutions in crank angle, because the model's gas force is a function of the
+  crank angle (periodic, like a card) and the ensemble averages the cycle-to-cycle scatter out;
+  the gas force then goes through the one gas-force code path like any card
+  (:func:`~xh_dae.physics.gas.cylinder_pressures`).
 """
 
 from __future__ import annotations
