@@ -15,6 +15,9 @@ optional sensor gain (1 when not fitted) and
 second-difference estimator :func:`noise_level` (so channels of different size and noise get
 their statistical weight, and :math:`\sum r^2 \approx n` at the optimum).
 
+A keyphasor record's model is driven by the measured crank angle
+(:class:`~xh_dae.physics.drive.SplineDrive`) and simulated at the samples' own times, not folded.
+
 Band limit. :meth:`Problem.set_lowpass` passes the residual (and with it the Jacobian) of every
 channel through one zero-phase low-pass filter (Butterworth, order 4, forward and backward),
 :math:`r \to F r`. The optimiser uses it as a continuation: a fit of the band-limited residual
@@ -167,6 +170,8 @@ class Problem:
                                                             is not None else
                                                             self.omega * (dataset.time - dataset.time[0]),
                                                             self.omega)
+        if getattr(simulator, "absolute_time", False):  # a measured drive: the samples' own times, no folding
+            self._fixed_fold = (np.asarray(dataset.time, dtype=float), np.arange(dataset.n))
         self._runner = None
         self.lowpass_hz: float | None = None
         self._sos = None
@@ -365,7 +370,7 @@ class Problem:
             return ev.r, ev.ok
 
         many = None
-        if self.workers and self.workers > 1 and len(phys) > 1:
+        if self.workers and self.workers > 1 and len(phys) > 1 and not getattr(self.sim, "absolute_time", False):
             def many(xs):
                 vs = []
                 for x in xs:
