@@ -210,6 +210,7 @@ def test_pressure_columns_units_from_the_header_or_the_option(tmp_path):
     ("bar", ["--keyphasor-angle", "10"], 2, "needs --keyphasor"),
     ("bar", ["--pressure", "p_head [bar]", "--pressure-crank-end", "p_head [bar]"], 3, "single-acting"),
     ("nocrank", ["--pressure", "p_head [bar]"], 3, "need the crank angle"),
+    ("bar", ["--keyphasor", "k", "--spread", "4"], 2, "--spread with --keyphasor"),
 ])
 def test_pressure_and_keyphasor_option_errors(tmp_path, capsys, unit, argv, code, words):
     df = _pressure_frame("bar" if unit in ("neg", "nocrank") else unit, negative=unit == "neg")
@@ -271,3 +272,36 @@ def test_synth_speed_option_errors(tmp_path, capsys, argv, words):
     out = tmp_path / "s.csv"
     assert synth_main([*argv, "--out", str(out)]) == 2
     assert words in capsys.readouterr().err and not out.exists()
+
+
+# ---------------------------------------------------------------------- initialisation of a keyphasor record
+def test_initialisation_bins_a_measured_drive_model_like_the_data():
+    """A keyphasor record's initialisation simulates at the samples' own times and bins the model
+    like the data (:meth:`~xh_dae.estimation.initialise.Smoothed.binned`). Reference: the mean of
+    the samples in each 1-degree bin, computed here by a loop; empty bins linearly interpolated
+    between their filled neighbours (periodic)."""
+    from types import SimpleNamespace
+
+    from xh_dae.estimation.initialise import InitOptions, Smoothed
+
+    rng = np.random.default_rng(4)
+    theta = np.sort(rng.uniform(0.0, 4 * math.pi, 500))  # two revolutions, uneven: some bins empty
+    theta = theta[(np.mod(theta, 2 * math.pi) < math.radians(100)) | (np.mod(theta, 2 * math.pi) > math.radians(103))]
+    data = SimpleNamespace(crank_angle=theta, time=theta / OMEGA, channels={"a": np.cos(theta)})
+    problem = SimpleNamespace(data=data, pvec=SimpleNamespace(has_phase=False), omega=OMEGA,
+                              channels=["a"], sigma={"a": 1.0})
+    feat = Smoothed(problem, InitOptions(points=360))
+    y = np.sin(3 * theta) + theta  # not periodic: the two revolutions' samples differ
+    got = feat.binned(y)
+    k = np.floor(np.mod(theta, 2 * math.pi) / (2 * math.pi) * 360 + 0.5).astype(int) % 360
+    filled = [j for j in range(360) if np.any(k == j)]
+    means = {j: float(np.mean(y[k == j])) for j in filled}
+    assert 360 - len(filled) >= 3  # the 100-103 deg gap at least
+    for j in filled:
+        assert got[j] == pytest.approx(means[j], rel=1e-12, abs=1e-12)
+    gap = [j for j in range(360) if j not in means]
+    j = gap[len(gap) // 2]
+    lo = max(f for f in filled if f < j)
+    hi = min(f for f in filled if f > j)
+    expect = means[lo] + (means[hi] - means[lo]) * (j - lo) / (hi - lo)
+    assert got[j] == pytest.approx(expect, rel=1e-12)

@@ -107,7 +107,8 @@ def build_parser():
                    help="re-fit up to BLOCKS blocks of revolutions spread over the record, warm-started at "
                         "the estimate, and report the revolution-to-revolution spread of d in fit.json "
                         "(d_spread) and fit.png; default 8 when the record is longer than the window, "
-                        "0 (off) when the window is the whole record; costs about 4 simulations of all "
+                        "0 (off) when the window is the whole record or the record has a keyphasor (the "
+                        "blocks are folded at constant speed); costs about 4 simulations of all "
                         "blocks together (a Gauss-Newton step per block), about a quarter of the fit")
     w.add_argument("--block-revolutions", type=int, default=1, metavar="B",
                    help="revolutions per block of --spread (default 1)")
@@ -294,6 +295,10 @@ def _run_single(args) -> int:
     t_start = time.perf_counter()
     opts, params, names, bounds, use = _resolve(args)
     SpreadOptions(blocks=args.spread or 0, block_revolutions=args.block_revolutions).validate()
+    if args.spread and args.keyphasor:
+        raise UsageError("--spread with --keyphasor: the block re-fits fold the record at constant speed, "
+                         "which the measured speed changes would bias",
+                         "leave out --spread, or fit other windows with --start-revolution K")
     measured = _measured(args)
     period = 2 * math.pi / crank_speed(params)
     data = load_dataset(args.data, period=period, time_col=args.time_col,
@@ -356,6 +361,12 @@ def _spread(args, data, params, result, names, bounds, opts):
     from ..estimation.spread import DEFAULT_BLOCKS, SpreadOptions, block_spread
 
     blocks = args.spread
+    if getattr(data, "keyphasor", None) is not None:
+        # the block re-fits fold the record at one constant speed: a keyphasor record's speed
+        # changes would enter the spread as if the machine changed (std 51 x the standard error on
+        # data/samples/monitor_keyphasor.csv, +-2 % swing)
+        log.info("d spread: not computed for a keyphasor record (the block re-fits assume constant speed)")
+        return None
     if blocks is None:
         blocks = DEFAULT_BLOCKS if result.dataset.get("samples", data.n) < data.n else 0
     so = SpreadOptions(blocks=blocks, block_revolutions=args.block_revolutions)

@@ -13,7 +13,10 @@ smoothing in steps (continuation), each step started from the previous one's opt
    default) over one revolution (all recorded revolutions folded), their mean removed (a
    periodic acceleration has zero mean, so this also removes a sensor bias); the model is
    simulated at the bin centres after one warm-up revolution, with a looser tolerance (rtol 1e-6:
-   at most 0.34 m/s² RMS off, 0.02-0.04 s per simulation) than the final fit (rtol 1e-8).
+   at most 0.34 m/s² RMS off, 0.02-0.04 s per simulation) than the final fit (rtol 1e-8). A
+   keyphasor record's model is driven by the measured crank angle, as in the fit: it is simulated
+   at the samples' own times over the window and binned like the data (at constant speed one
+   folded revolution would miss the inertia changes of a ±2 % speed swing).
 2. Features at width *w* (a circular Gaussian kernel of standard deviation *w* degrees, applied
    by FFT; for the data as a Nadaraya–Watson average of the binned samples): the smoothed signal
    :math:`S_w y` and its noise-corrected envelope :math:`E_w y = \sqrt{\max(S_w y^2 - \sigma^2, 0)}`.
@@ -170,6 +173,7 @@ class Smoothed:
             psi = problem.omega * (data.time - data.time[0])
             self.known_phase = False
         k = np.floor(np.mod(psi, 2 * math.pi) / (2 * math.pi) * M + 0.5).astype(int) % M
+        self.k = k
         self.count = np.bincount(k, minlength=M).astype(float)
         self.channels = problem.channels
         self.sigma = problem.sigma
@@ -183,6 +187,13 @@ class Smoothed:
             self._sum[c] = np.bincount(k, weights=y, minlength=M)
             self._sum2[c] = np.bincount(k, weights=y * y, minlength=M)
         self._data_cache: dict[float, dict] = {}
+
+    def binned(self, y: np.ndarray) -> np.ndarray:
+        """Samples ``y`` (one per data sample) as their mean per crank-angle bin; a bin without
+        samples is interpolated periodically from its neighbours."""
+        filled = self.count > 0
+        mean = np.bincount(self.k, weights=np.asarray(y, dtype=float), minlength=self.M)[filled] / self.count[filled]
+        return np.interp(self.theta, self.theta[filled], mean, period=2 * math.pi)
 
     def _smooth(self, x: np.ndarray, w: float) -> np.ndarray:
         return np.fft.ifft(np.fft.fft(x) * _gauss(self.freq, w)).real
@@ -251,9 +262,13 @@ class Initialiser:
         self.opt = options or InitOptions()
         self.opt.validate()
         sim = problem.sim
+        #: a measured drive (keyphasor record): the model runs at the samples' own times with the
+        #: record's speed changes and is binned like the data, not simulated on one folded revolution
+        self.measured = bool(getattr(sim, "absolute_time", False))
         self.sim = Simulator(problem.pvec.params, rod_modes=sim.rod_modes, rtol=self.opt.rtol,
                              warmup=sim.warmup, linear_solver=sim.linear_solver,
-                             compiled=sim.compiled, guide=sim.guide)
+                             compiled=sim.compiled, guide=sim.guide,
+                             drive=sim.drive if self.measured else None)
         self.feat = Smoothed(problem, self.opt)
         pvec = problem.pvec
         self.phys = [i for i, it in enumerate(pvec.items) if it.kind != "nuisance"]
@@ -261,7 +276,8 @@ class Initialiser:
         self.failures = 0
         self._scan_points = 0
         self._cache: dict[bytes, dict | None] = {}
-        self.grid_t = self.feat.theta / problem.omega
+        self.grid_t = (np.asarray(problem.data.time, dtype=float) if self.measured
+                       else self.feat.theta / problem.omega)
         names = pvec.names
         self.i_d = names.index("subsidence") if "subsidence" in names else None
         self.i_ei = names.index("rod_bending_stiffness") if "rod_bending_stiffness" in names else (
@@ -284,6 +300,8 @@ class Initialiser:
             out = self.sim.simulate(pset, self.grid_t, self.p.channels).channels
             if not all(np.all(np.isfinite(v)) for v in out.values()):
                 raise SolverError("NaN in the simulation")
+            if self.measured:
+                out = {c: self.feat.binned(v) for c, v in out.items()}
         except (SolverError, ParameterError) as e:
             self.failures += 1
             log.info("initialisation: simulation failed at %s: %s",
