@@ -28,8 +28,10 @@ import pytest
 
 from xh_dae.cli.fit import main as fit_main
 from xh_dae.errors import DataError, UsageError
-from xh_dae.estimation.dataset import (DEFAULT_REVOLUTIONS, G0, _numeric, _read_text_table, load_dataset,
-                                       uniform_clock)
+from xh_dae.estimation.csv_table import numeric_column as _numeric
+from xh_dae.estimation.csv_table import read_text_table as _read_text_table
+from xh_dae.estimation.csv_table import uniform_clock
+from xh_dae.estimation.dataset import DEFAULT_REVOLUTIONS, G0, load_dataset
 
 PERIOD = 60.0 / 496.0
 
