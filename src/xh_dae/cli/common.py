@@ -20,7 +20,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from .._version import version_string
-from ..errors import EXIT_CODES, EXIT_USAGE, XhError
+from ..errors import EXIT_CODES, EXIT_USAGE, UsageError, XhError
 
 log = logging.getLogger("xh_dae")
 
@@ -124,6 +124,12 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
                    help="output directory (default: a fresh directory under ./xh_out/)")
     p.add_argument("--force", action="store_true",
                    help="write into an existing non-empty --out directory (files replaced atomically)")
+
+
+def check_dpi(dpi: float, default: float) -> None:
+    """UsageError unless a ``--dpi`` is in 30..400 (the message names the command's default)."""
+    if not 30 <= dpi <= 400:
+        raise UsageError(f"--dpi {dpi:g} is out of range", f"use 30..400 (default {default:g})")
 
 
 def resolve_parameters(args: argparse.Namespace):

@@ -90,8 +90,7 @@ def _run_paper(args) -> int:
     from ..io import prepare_output_dir
     from ..reports.paper import build_paper_report, compute_paper_data
 
-    if not 30 <= args.dpi <= 400:
-        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 110)")
+    common.check_dpi(args.dpi, 110)
     if not args.sweep_max > 0:
         raise UsageError(f"--sweep-max {args.sweep_max:g} must be > 0 [m]", "for example --sweep-max 5e-4")
     if len(args.series) > 10:
@@ -276,8 +275,7 @@ def _run_monitor(args) -> int:
     from ..reports.fit_file import load_fit_file
     from ..reports.monitor import build_monitor_report
 
-    if not 30 <= args.dpi <= 400:
-        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 150)")
+    common.check_dpi(args.dpi, 150)
     if args.impact_threshold is not None and not args.impact_threshold > 0:
         raise UsageError(f"--impact-threshold {args.impact_threshold:g} must be > 0 [m/s^2]",
                          "leave it out for the default, or give e.g. --impact-threshold 20")
@@ -384,8 +382,7 @@ def _run_trend(args) -> int:
     from ..io import prepare_output_dir
     from ..reports.trend import DAY, build_trend_report, compute_trend
 
-    if not 30 <= args.dpi <= 400:
-        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 120)")
+    common.check_dpi(args.dpi, 120)
     if not (math.isfinite(args.horizon) and args.horizon > 0):
         raise UsageError(f"--horizon {args.horizon:g} must be a positive number of days", "e.g. --horizon 365")
     ts_src = parse_source(args.timestamp_from, "--timestamp-from", TIMESTAMP_SOURCES)

@@ -15,6 +15,7 @@ from ..analysis.sensitivity import ArgumentNames, SweepRange
 from ..analysis.sensitivity.ranges import DEFAULT_N, DEFAULT_N2, check_param
 from ..analysis.sensitivity.registry import check_model
 from ..errors import UsageError
+from . import common
 
 #: the names of the sweep's arguments on the command line (for the library's error messages)
 CLI_NAMES = ArgumentNames(param="--param", values="--range", param2="--param2", values2="--range2",
@@ -80,8 +81,7 @@ def check_sensitivity_options(args) -> SensitivityOptions:
     ParameterError
         An unknown parameter name.
     """
-    if not 30 <= args.dpi <= 400:
-        raise UsageError(f"--dpi {args.dpi:g} is out of range", "use 30..400 (default 110)")
+    common.check_dpi(args.dpi, 110)
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers {args.workers} must be >= 0", "0 or 1 runs serially; N starts N processes")
     if args.range2 is not None and args.param2 is None:
