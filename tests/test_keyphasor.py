@@ -163,6 +163,19 @@ def test_keyphasor_crank_angles_and_window_by_measured_revolutions(tmp_path):
     assert d["pulses"] == len(d["revolutions"]) + 1 and {"speed_rpm", "speed_rad_s"} <= set(d["revolutions"][0])
 
 
+
+def test_block_spread_refuses_a_keyphasor_record(tmp_path, default_params):
+    # the blocks are folded at constant speed: a measured speed swing would read as a machine change
+    from xh_dae.errors import UsageError
+    from xh_dae.estimation.spread import block_spread
+
+    df = record(0.9, SpeedProfile(0.02, 6.0), t_dae0=0.2)
+    path = tmp_path / "kp.csv"
+    df.drop(columns=["true [rad]"]).to_csv(path, index=False)
+    ds = load_dataset(path, period=60 / 496, keyphasor=C.KEYPHASOR)
+    with pytest.raises(UsageError, match="keyphasor record"):
+        block_spread(ds, default_params, None, None)
+
 # ---------------------------------------------------------------------- pressure columns
 def test_card_from_samples_reproduces_the_card_it_was_sampled_from(default_params):
     deg = np.arange(3600) * 0.1

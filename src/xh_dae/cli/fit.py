@@ -361,10 +361,7 @@ def _spread(args, data, params, result, names, bounds, opts):
     from ..estimation.spread import DEFAULT_BLOCKS, SpreadOptions, block_spread
 
     blocks = args.spread
-    if getattr(data, "keyphasor", None) is not None:
-        # the block re-fits fold the record at one constant speed: a keyphasor record's speed
-        # changes would enter the spread as if the machine changed (std 51 x the standard error on
-        # data/samples/monitor_keyphasor.csv, +-2 % swing)
+    if data.keyphasor is not None:  # block_spread refuses it (constant-speed folding); off by default
         log.info("d spread: not computed for a keyphasor record (the block re-fits assume constant speed)")
         return None
     if blocks is None:

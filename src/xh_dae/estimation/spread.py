@@ -172,11 +172,22 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
     Returns
     -------
     Spread
+
+    Raises
+    ------
+    UsageError
+        For a keyphasor record: the blocks are folded at one constant speed, so the measured
+        speed changes would enter the spread (std 51 × the standard error on
+        ``data/samples/monitor_keyphasor.csv``, a ±2 % swing).
     """
     from .optimiser import OptimiserOptions
     from .parameters import parse_fit_names
     from .result import LOSS_WEIGHTS
 
+    if record.keyphasor is not None:
+        raise UsageError("the block spread of a keyphasor record: the block re-fits fold the record at constant "
+                         "speed, which the measured speed changes would bias",
+                         "fit other windows instead (xh-fit --start-revolution K)")
     so = spread or SpreadOptions()
     so.validate()
     opts = options or OptimiserOptions()
