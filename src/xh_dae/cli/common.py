@@ -126,6 +126,22 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
                    help="write into an existing non-empty --out directory (files replaced atomically)")
 
 
+def add_record_column_options(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
+    """The "data columns" group of a command that reads a record (``xh-fit``, ``xh-report monitor``):
+    ``--time-col``, ``--channel`` and ``--accel-units``, as :func:`~xh_dae.estimation.load_dataset`
+    takes them. Returns the group, for a command's own column options."""
+    g = p.add_argument_group("data columns")
+    g.add_argument("--time-col", default="time [s]", metavar="NAME",
+                   help="name of the time column [s] (default 'time [s]')")
+    g.add_argument("--channel", action="append", default=[], metavar="MODEL=CSV",
+                   help="map a CSV column to a model channel, e.g. 'a_y3 [m/s^2]=accY' (also "
+                        "'crank angle [deg]=keyphasor'); repeatable")
+    g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
+                   help="units of every acceleration column (1 g = 9.80665 m/s^2); default: the unit "
+                        "in the column's name ('a_y3 [g]', 'a_y3 [m/s^2]'), m/s^2 if it has none")
+    return g
+
+
 def check_dpi(dpi: float, default: float) -> None:
     """UsageError unless a ``--dpi`` is in 30..400 (the message names the command's default)."""
     if not 30 <= dpi <= 400:

@@ -82,17 +82,9 @@ def build_parser():
                    help="with --batch: run the fits on an existing Dask cluster (tcp://host:8786)")
     common.add_parameter_options(p)
     common.add_output_options(p)
-    g = p.add_argument_group("data columns")
-    g.add_argument("--time-col", default="time [s]", metavar="NAME",
-                   help="name of the time column [s] (default 'time [s]')")
-    g.add_argument("--channel", action="append", default=[], metavar="MODEL=CSV",
-                   help="map a CSV column to a model channel, e.g. 'a_y3 [m/s^2]=accY' (also "
-                        "'crank angle [deg]=keyphasor'); repeatable")
+    g = common.add_record_column_options(p)
     g.add_argument("--channels", default=None, metavar="NAME,NAME",
                    help="fit only these model channels (e.g. a_y3); default: every channel found")
-    g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
-                   help="units of every acceleration column (1 g = 9.80665 m/s^2); default: the unit "
-                        "in the column's name ('a_y3 [g]', 'a_y3 [m/s^2]'), m/s^2 if it has none")
     _add_measured_options(p)
     w = p.add_argument_group("window and spread (long records)")
     w.add_argument("--revolutions", default=None, metavar="N|all",

@@ -241,12 +241,7 @@ def _add_monitor(sub, shared) -> None:
     common.add_parameter_options(p)
     common.add_pressure_options(p)
     common.add_output_options(p)
-    g = p.add_argument_group("data columns")
-    g.add_argument("--time-col", default="time [s]", metavar="NAME", help="name of the time column [s]")
-    g.add_argument("--channel", action="append", default=[], metavar="MODEL=CSV",
-                   help="map a CSV column to a model channel, e.g. 'a_y3 [m/s^2]=accY'; repeatable")
-    g.add_argument("--accel-units", choices=("m/s^2", "g"), default=None,
-                   help="units of every acceleration column (default: the unit in each column's name)")
+    common.add_record_column_options(p)
     p.add_argument("--phase", type=float, default=None, metavar="DEG",
                    help="crank angle at the first sample [deg] for a record without a crank-angle column "
                         "(default: the fit's phase with --fit, else 0)")
