@@ -101,12 +101,12 @@ def test_recovery_from_far_initial_guess(recovered):
 def test_result_reports_everything_the_issue_asks(recovered):
     d = json.loads(json.dumps(recovered.to_dict()))  # JSON-serialisable
     targets = {"subsidence", "reciprocating_mass", "rod_bending_stiffness"}
-    # the default nuisance parameters beside the targets: contact, and a sensor bias and gain per channel
-    nuisance = {"restitution", "guide_clearance"} | {f"{k}:{c}" for k in ("bias", "gain")
-                                                     for c in ("a_y3 [m/s^2]", "a3 [m/s^2]")}
+    # the default nuisance parameters beside the targets: contact, the crosshead's vertical mass,
+    # and a sensor bias and gain per channel
+    model_nuisance = {"restitution", "guide_clearance", "crosshead_mass"}
+    nuisance = model_nuisance | {f"{k}:{c}" for k in ("bias", "gain") for c in ("a_y3 [m/s^2]", "a3 [m/s^2]")}
     assert set(d["estimates"]) == targets | nuisance
-    assert {k for k, e in d["estimates"].items() if e["kind"] != "nuisance"} == targets | {"restitution",
-                                                                                          "guide_clearance"}
+    assert {k for k, e in d["estimates"].items() if e["kind"] != "nuisance"} == targets | model_nuisance
     for e in d["estimates"].values():
         assert {"value", "stderr", "ci95"} <= set(e) and len(e["ci95"]) == 2
     assert d["derived"]["rod_youngs_modulus"]["value"] == pytest.approx(

@@ -6,10 +6,11 @@ column. Reference values: the truth is the values set here (d = 0.3 mm, m3 = 60 
 the default rod); the 10 % tolerance on d is issue 9's target per case.
 
 Exit-code semantics (issue 9 §5): holding the contact at the wrong restitution
-(``--contact fixed``) leaves a misfit no parameter can remove (reduced χ² ≫ 1.1); when two
-starts end in the same minimum that is a model-adequacy warning and exit 0; a single fit with
-no second start and no valley scan to confirm its minimum (``--no-init --fit subsidence``)
-cannot be told from a wrong basin: exit 1.
+(``--contact fixed``) leaves a misfit no parameter can remove (reduced χ² ≫ 1.1); when no
+neighbouring minimum along the rod-preload valley is lower (:mod:`xh_dae.estimation.valley`)
+that is a model-adequacy warning and exit 0; a single fit of d alone, with no valley to walk
+and no second start to confirm its minimum (``--no-init --fit subsidence``), cannot be told
+from a wrong basin: exit 1.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def test_mismatched_restitution_is_absorbed_by_the_contact_nuisance(record):
     assert result.estimates["restitution"].value == pytest.approx(0.7, abs=0.1)
 
 
-def test_model_error_confirmed_by_two_starts_exits_0_with_an_adequacy_warning(record, tmp_path, capsys):
+def test_model_error_confirmed_along_the_valley_exits_0_with_an_adequacy_warning(record, tmp_path, capsys):
     out = tmp_path / "fixed"
     code = fit_main([str(record), "--contact", "fixed", "--out", str(out), "--json"])
     captured = capsys.readouterr()
@@ -58,13 +59,18 @@ def test_model_error_confirmed_by_two_starts_exits_0_with_an_adequacy_warning(re
     assert summary["minimum_confirmed"] and not summary["explains_data"]
     assert code == 0 and summary["exit_code"] == 0
     assert "model-adequacy warning" in captured.err
-    adequacy = json.loads((out / "fit.json").read_text())["model_adequacy"]
+    fit_json = json.loads((out / "fit.json").read_text())
+    walked = fit_json["settings"]["valley"]
+    # the walk tried both neighbours of the minimum and neither ended lower
+    assert walked["done"] and walked["held"] and len(walked["steps"]) >= 2
+    assert all(s["cost"] >= walked["cost"] * (1 - 2e-3) for s in walked["steps"] if not s["lower"])
+    adequacy = fit_json["model_adequacy"]
     assert adequacy["adequate"] is False and adequacy["channels"]["a_y3 [m/s^2]"]["rms_over_sigma"] > 1.2
     assert (out / "residuals.png").stat().st_size > 0
 
 
 def test_unconfirmed_misfit_is_not_trusted_exit_1(record, tmp_path, capsys):
-    # d alone (no rod-preload valley to scan) from one start: nothing can confirm the minimum
+    # d alone (no rod-preload valley to walk) from one start: nothing can confirm the minimum
     code = fit_main([str(record), "--contact", "fixed", "--no-init", "--fit", "subsidence",
                      "--out", str(tmp_path / "f"), "--json"])
     summary = json.loads(capsys.readouterr().out)

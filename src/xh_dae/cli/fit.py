@@ -27,13 +27,16 @@ files only (not ``--batch``).
 
 A summary table goes to stdout (``--json``: one JSON object). Exit codes: 0 the estimate can be
 trusted — converged, identifiable, and either explaining the data to the noise level or, with a
-model-adequacy warning on stderr and in ``fit.json`` (``model_adequacy``), confirmed by a second
-start; 1 not converged (including a fit above ``--chi2-max`` whose minimum no second start
-confirmed: a wrong basin is possible) or unidentifiable; 2 usage, 3 bad data, 4 solver failure.
+model-adequacy warning on stderr and in ``fit.json`` (``model_adequacy``), confirmed against
+its rod-preload valley (no neighbouring minimum along d·E·I = const is lower,
+:mod:`xh_dae.estimation.valley`); 1 not converged (including a fit above ``--chi2-max`` whose
+minimum was not confirmed: a wrong basin is possible) or unidentifiable; 2 usage, 3 bad data,
+4 solver failure.
 
 Nuisance parameters fitted by default beside d, m3 and E·I: the phase (without a crank-angle
-column), a bias and a gain per channel (``--no-bias``, ``--no-gain``), and the guide contact's
-restitution and clearance (``--contact fixed`` holds them).
+column), a bias and a gain per channel (``--no-bias``, ``--no-gain``), the guide contact's
+restitution and clearance (``--contact fixed`` holds them) and the crosshead's vertical mass
+(``--crosshead-mass tied`` holds it at the parameter set's value).
 
 Intervals: ``--ci sandwich`` (default) gives 95 % intervals from the Newey–West covariance,
 which stays honest when the residual is correlated model error; ``--ci linear`` the linearised
@@ -120,6 +123,11 @@ def build_parser():
                    help="fit: estimate the guide contact's restitution and clearance as nuisance parameters "
                         "(default; they are never known for a real machine and bias the estimates when held "
                         "wrong); fixed: hold them at the parameter set's values")
+    f.add_argument("--crosshead-mass", dest="crosshead_mass", choices=("fit", "tied"), default="fit",
+                   help="fit: estimate the crosshead's vertical mass apart from the reciprocating mass as a "
+                        "nuisance parameter (default; the piston and rod do not move with the crosshead "
+                        "vertically); tied: hold it at the parameter set's value (crosshead_mass, by default "
+                        "tied to reciprocating_mass)")
     f.add_argument("--loss", default="linear", choices=("linear", "soft_l1", "huber", "cauchy", "arctan"),
                    help="robust loss for outliers (default linear = least squares)")
     f.add_argument("--f-scale", type=float, default=3.0, metavar="K",
@@ -137,7 +145,8 @@ def build_parser():
                         "(profile likelihood: re-fits along each parameter; see the docs)")
     f.add_argument("--chi2-max", type=float, default=1.10, metavar="X",
                    help="a fit whose reduced chi^2 exceeds X does not explain the data to the noise level: "
-                        "a model-adequacy warning (exit 0) when two starts confirm the minimum, else not "
+                        "a model-adequacy warning (exit 0) when no neighbouring minimum along the rod-preload "
+                        "valley is lower (the minimum is confirmed), else not "
                         "converged (exit 1; default 1.10)")
     f.add_argument("--max-evaluations", type=int, default=60, metavar="N",
                    help="function evaluations of the final least-squares fit (default 60)")
@@ -208,9 +217,11 @@ def _scan(text: str) -> tuple[int, int]:
 
 
 def _contact(args) -> tuple:
-    from ..estimation.parameters import CONTACT_NUISANCE
+    """The model parameters fitted as nuisance (``--contact``, ``--crosshead-mass``)."""
+    from ..estimation.parameters import CONTACT_NUISANCE, INERTIA_NUISANCE
 
-    return CONTACT_NUISANCE if args.contact == "fit" else ()
+    return ((CONTACT_NUISANCE if args.contact == "fit" else ())
+            + (INERTIA_NUISANCE if args.crosshead_mass == "fit" else ()))
 
 
 def _options(args):
@@ -247,7 +258,7 @@ def _configuration(args, params, names, bounds) -> dict:
     return {
         "parameter_set": params.name, "params_option": args.params, "overrides": list(args.overrides),
         "fit": names, "bounds": {k: list(v) for k, v in bounds.items()}, "bias": args.bias,
-        "gain": args.gain, "contact": args.contact,
+        "gain": args.gain, "contact": args.contact, "crosshead_mass": args.crosshead_mass,
         "time_col": args.time_col, "channel_map": list(args.channel),
         "accel_units": args.accel_units, "loss": args.loss, "f_scale": args.f_scale,
         "jacobian": args.jacobian, "workers": args.workers, "max_evaluations": args.max_evaluations,

@@ -20,28 +20,29 @@ from __future__ import annotations
 from .dataset import Dataset, load_dataset
 from .initialise import Initialiser, InitOptions
 from .optimiser import Optimiser, OptimiserOptions
-from .parameters import CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, FitParameter, ParameterVector
+from .parameters import CONTACT_NUISANCE, DEFAULT_FIT, MODEL_NUISANCE, DERIVED, FitParameter, ParameterVector
 from .problem import Problem, noise_level
 from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "MODEL_NUISANCE", "DERIVED", "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 
 
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
-        contact=CONTACT_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
+        contact=MODEL_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
         linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
         progress=None, revolutions=None, start_revolution: int | None = None) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
     Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle
     column; a sensor bias (``bias``) and gain (``gain``) per channel — every accelerometer has
-    an offset and a sensitivity known to a few per cent; and the contact parameters ``contact``
-    (:data:`~xh_dae.estimation.parameters.CONTACT_NUISANCE`: restitution and guide clearance,
-    never known for a real machine; ``()`` holds them at the parameter set's values). Only the
+    an offset and a sensitivity known to a few per cent; and the model parameters ``contact``
+    (:data:`~xh_dae.estimation.parameters.MODEL_NUISANCE`: restitution and guide clearance,
+    never known for a real machine, and the crosshead's vertical mass, which the parameter set
+    ties to the reciprocating mass; ``()`` holds them at the parameter set's values). Only the
     window of ``revolutions`` revolutions from revolution ``start_revolution`` (counted from 0)
     is fitted, :meth:`Dataset.window` (default
     :data:`~xh_dae.estimation.dataset.DEFAULT_REVOLUTIONS`, a shorter record whole). With a

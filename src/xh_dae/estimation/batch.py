@@ -59,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .parameters import CONTACT_NUISANCE
+from .parameters import MODEL_NUISANCE
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +98,7 @@ class BatchSettings:
     bounds: dict = field(default_factory=dict)
     bias: bool = True
     gain: bool = True
-    contact: tuple = CONTACT_NUISANCE
+    contact: tuple = MODEL_NUISANCE
     rod_modes: int = 4
     rtol: float = 1e-8
     warmup: int = 1

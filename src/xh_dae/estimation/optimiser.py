@@ -11,8 +11,9 @@ than ``"linear"`` (``soft_l1``, ``huber``, ``cauchy``, ``arctan``) downweights o
 Multistart. The starting points come from :class:`~xh_dae.estimation.initialise.Initialiser`
 (seeded scan of the smoothed cost): the best candidate is continued and fitted; if the fitted
 reduced :math:`\chi^2` exceeds ``accept_chi2`` (the fit explains the data worse than the noise
-would allow: a local minimum, or model error), the next candidate is tried (``max_starts``). If none
-is accepted and no two starts ended in the same minimum, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
+would allow: a local minimum, or model error), it is walked along the rod-preload valley (below)
+and, unless that confirms it, the next candidate is tried (``max_starts``). If none
+is accepted or confirmed, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
 points join the first pass's, profiled valley scans, finer bins, three smoothing widths)
 supplies up to ``max_starts_thorough`` more; the best fit is kept. Easy
 cases thus cost one fast pass, hard ones (light crosshead, estimates near a bound) more.
@@ -42,11 +43,17 @@ Convergence: scipy's ``status > 0`` (``ftol``, ``xtol`` or ``gtol`` met) within
 ``max_evaluations``; the defaults ``xtol = ftol = 1e-6`` resolve ``u`` to well below the
 standard errors at 1 % noise. A fit *explains the data* when its reduced χ² is at most
 ``chi2_max`` (1.10). On a real record it never does (the model is not the machine), so a larger
-χ² is a model-adequacy warning, not a failure, when the minimum is *confirmed*: two starts from
-distinct points ended in it (:func:`confirmations`; the thorough pass is then skipped, since more
-starts cannot lower a misfit that is model error) and the scan along the rod-preload valley
-(:meth:`Optimiser._valley`) found nothing lower. An unconfirmed fit above ``chi2_max`` may sit in a
-wrong basin and is *not converged* (exit 1).
+χ² is a model-adequacy warning, not a failure, when the minimum is *confirmed*. The known source
+of wrong minima is the rod-preload valley d·E·I = const, whose cost has a row of local minima
+(:mod:`~xh_dae.estimation.valley`): every start that does not explain the data is therefore
+walked along it (:func:`~xh_dae.estimation.valley.walk`: local fits from the neighbouring valley
+points, moving on while they end lower), and the minimum is confirmed when none of its
+neighbours ends lower; the remaining starts and the thorough pass are then skipped, since more
+starts cannot lower a misfit that is model error. (Two starts of one initialisation that end in
+the same point do not confirm it: they come from the same smoothed-signal minimum and share its
+wrong basin, as 18 of the recovery study's 60 fits did; that rule is kept only where the walk
+does not apply, d or E·I not fitted.) An unconfirmed fit above ``chi2_max`` may sit in a wrong
+basin and is *not converged* (exit 1).
 
 Continuation: every start is first fitted on the residual band-limited to ``continuation``
 (300 Hz, :meth:`~xh_dae.estimation.problem.Problem.set_lowpass`), where the bounce details that
@@ -94,8 +101,10 @@ from .initialise import Initialiser, InitOptions
 from .parameters import PHASE
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
+from . import valley
 from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, WEAK_HALF_WIDTH, Estimate, FitResult, covariance,
                      identifiability, sandwich_covariance, t_quantile)
+from .valley import WalkOptions
 
 log = logging.getLogger(__name__)
 
@@ -135,8 +144,7 @@ class OptimiserOptions:
     max_restarts: int = 2
     continuation: tuple = (300.0,)
     continuation_evaluations: int = 15
-    valley_points: int = 15
-    valley_starts: int = 2
+    valley: WalkOptions = field(default_factory=WalkOptions)
     ci: str = "sandwich"
     hac_lag_deg: float = HAC_LAG_DEG
     profile: ProfileOptions = field(default_factory=ProfileOptions)
@@ -168,6 +176,7 @@ class OptimiserOptions:
             raise UsageError(f"--chi2-max {self.chi2_max} must be > 0", "e.g. 1.1")
         self.profile.validate()
         self.init.validate()
+        self.valley.validate()
         if self.thorough is not None:
             self.thorough.validate()
 
@@ -176,12 +185,13 @@ class OptimiserOptions:
                                              "max_evaluations", "xtol", "ftol", "gtol", "accept_chi2",
                                              "max_starts", "max_starts_thorough", "periodic_tol",
                                              "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci",
-                                             "valley_points", "valley_starts", "continuation",
+                                             "continuation",
                                              "continuation_evaluations",
                                              "hac_lag_deg")}
         d["profile"] = dict(self.profile.__dict__)
         d["init"] = dict(self.init.__dict__)
         d["thorough"] = dict(self.thorough.__dict__) if self.thorough is not None else None
+        d["valley"] = dict(self.valley.__dict__)
         return d
 
 
@@ -233,8 +243,9 @@ class Optimiser:
         self.options = options or OptimiserOptions()
         self.options.validate()
 
-    def _local(self, problem: Problem, u0: np.ndarray, staged: bool = False):
-        """Least squares from ``u0``; ``staged``: first on the band-limited residual (``continuation``)."""
+    def _local(self, problem: Problem, u0: np.ndarray, staged: bool = False, max_evaluations: int | None = None):
+        """Least squares from ``u0``; ``staged``: first on the band-limited residual (``continuation``);
+        ``max_evaluations`` caps the full-residual stage (default ``options.max_evaluations``)."""
         o = self.options
         u = u0
         if staged:
@@ -248,7 +259,18 @@ class Optimiser:
                     problem.set_lowpass(None)
         return least_squares(problem.residual, u, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
                              method="trf", x_scale="jac", loss=o.loss, f_scale=o.f_scale,
-                             max_nfev=o.max_evaluations, xtol=o.xtol, ftol=o.ftol, gtol=o.gtol)
+                             max_nfev=max_evaluations or o.max_evaluations, xtol=o.xtol, ftol=o.ftol, gtol=o.gtol)
+
+    def _walk(self, problem: Problem, res, staged: bool = True):
+        """The rod-preload valley walk from ``res`` (:func:`~xh_dae.estimation.valley.walk`)."""
+        if not valley.applicable(problem.pvec):
+            return res, {"done": False, "reason": "subsidence and rod_bending_stiffness are not both fitted"}
+
+        def local(u0, max_evaluations):
+            return self._local(problem, u0, staged=staged and max_evaluations is not None,
+                               max_evaluations=max_evaluations)
+        dof = max(problem.n_residuals - len(problem.pvec), 1)
+        return valley.walk(problem, local, res, self.options.valley, stop_cost=0.5 * self.options.accept_chi2 * dof)
 
     def run(self, problem: Problem, progress=None) -> FitResult:
         """Initialise, fit, and assemble the :class:`FitResult`."""
@@ -266,6 +288,7 @@ class Optimiser:
                 if self.options.thorough is not None:
                     passes.append(("thorough", self.options.thorough, self.options.max_starts_thorough))
                 reports, pass_reports, accepted, confirmed, seeds = [], [], False, False, None
+                walks = []
                 for label, iopts, max_starts in passes:
                     ini = Initialiser(problem, iopts)
                     for k, u_start in enumerate(ini.starts(seeds)):
@@ -274,19 +297,25 @@ class Optimiser:
                         chi2 = 2 * problem.full_cost(res.x) / dof
                         log.info("%s start %d: fitted reduced chi^2 %.4g at %s", label, k + 1, chi2,
                                  ", ".join(f"{n} = {v:.6g}" for n, v in pvec.values(res.x).items()))
+                        walked = {"done": False, "reason": "the start explains the data"}
+                        if chi2 > self.options.accept_chi2:  # test the minimum against its valley neighbours
+                            res, walked = self._walk(problem, res)
+                            chi2 = 2 * problem.full_cost(res.x) / dof
                         reports.append({"pass": label, "start": pvec.values(u_start), "fitted": pvec.values(res.x),
-                                        "fitted_chi2_reduced": chi2, "status": int(res.status),
+                                        "fitted_chi2_reduced": chi2, "status": int(res.status), "valley": walked,
                                         "simulations": problem.counters.simulations - sims_before})
                         fits.append((chi2, res, u_start))
+                        walks.append((chi2, walked))
                         if progress is not None:
                             progress(len(reports), None)
                         if chi2 <= self.options.accept_chi2:
                             accepted = True
                             break
-                        if confirmations(problem.pvec, fits) >= 2:
+                        if walked.get("held") or (not walked.get("done") and confirmations(pvec, fits) >= 2):
                             confirmed = True  # model error, not a wrong basin: more starts cannot help
-                            log.info("two starts ended in the same minimum (reduced chi^2 %.4g): the misfit is "
-                                     "model error, not a local minimum", min(f[0] for f in fits))
+                            log.info("the minimum holds (reduced chi^2 %.4g): %s; the misfit is model error, "
+                                     "not a local minimum", chi2, "no neighbour along the rod-preload valley ends "
+                                     "lower" if walked.get("done") else "two starts ended in it")
                             break
                         if k + 1 >= max_starts:
                             break
@@ -303,18 +332,19 @@ class Optimiser:
                                "strategy": pass_reports[0]["strategy"]}
             else:
                 res = self._local(problem, u_init)
+                walked = {"done": False, "reason": "the fit explains the data"}
+                if 2 * problem.full_cost(res.x) / dof > self.options.accept_chi2:
+                    res, walked = self._walk(problem, res, staged=False)
                 fits.append((2 * problem.full_cost(res.x) / dof, res, u_init))
-            chi2, res, _ = min(fits, key=lambda f: f[0])
-            confirmed = confirmations(problem.pvec, fits) >= 2
+                walks = [(fits[-1][0], walked)]
+            k_best = min(range(len(fits)), key=lambda k: fits[k][0])
+            chi2, res, _ = fits[k_best]
+            walked = walks[k_best][1]
+            confirmed = bool(walked.get("held")) if walked.get("done") else confirmations(pvec, fits) >= 2
             res, periodic = self._periodic(problem, res)
             res, polish = self._polish(problem, res)
-            valley = {"done": False}
-            if 2 * problem.full_cost(res.x) / dof > self.options.accept_chi2:
-                res, valley = self._valley(problem, res)
-                if valley.get("moved"):  # a new minimum: confirmed only if its own valley holds nothing lower
-                    confirmed = valley.get("moved_and_held", False)
             result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)
-            result.settings["valley"] = valley
+            result.settings["valley"] = walked
             restarts = []
             while True:  # the profile found a lower point: continue the fit from it (module doc)
                 new = self._restart(problem, res, result, restarts)
@@ -395,84 +425,6 @@ class Optimiser:
                  ", ".join(f"{n} = {v:.6g}" for n, v in rec["fitted"].items()))
         return new, periodic, polish
 
-    def _valley_points(self, problem: Problem, u: np.ndarray) -> list[np.ndarray]:
-        """Points along the rod-preload valley d·E·I = const through ``u`` (excluding ``u``'s neighbourhood)."""
-        pvec = problem.pvec
-        names = pvec.names
-        if "subsidence" not in names or "rod_bending_stiffness" not in names or self.options.valley_points < 2:
-            return []
-        i_d, i_e = names.index("subsidence"), names.index("rod_bending_stiffness")
-        dit, eit = pvec.items[i_d], pvec.items[i_e]
-        vals = pvec.values(u)
-        load = vals["subsidence"] * vals["rod_bending_stiffness"]
-        out = []
-        for ei in np.geomspace(eit.lower, eit.upper, self.options.valley_points):
-            d = load / ei
-            if not dit.lower < d <= dit.upper or abs(math.log(ei / vals["rod_bending_stiffness"])) < 0.03:
-                continue
-            v = u.copy()
-            v[i_d], v[i_e] = dit.to_u(float(d)), eit.to_u(float(ei))
-            out.append(v)
-        return out
-
-    def _nuisance_step(self, problem: Problem, v: np.ndarray) -> tuple[np.ndarray, float]:
-        """One Gauss–Newton step in the nuisance parameters (phase, biases, gains) at ``v``; its cost."""
-        idx = [i for i, it in enumerate(problem.pvec.items) if it.kind == "nuisance"]
-        c0 = problem.cost(v)
-        if not idx or not np.isfinite(c0):
-            return v, c0
-        J = problem.jacobian(v, physical=False)[:, idx]
-        step = np.linalg.lstsq(J, -problem.residual(v), rcond=None)[0]
-        w = v.copy()
-        w[idx] += step
-        c1 = problem.cost(w)
-        return (w, c1) if c1 < c0 else (v, c0)
-
-    def _valley(self, problem: Problem, res):
-        r"""Look for a lower minimum along the rod-preload valley, and continue the fit from it.
-
-        The quasi-static physics sees only the rod preload :math:`F_v \propto d\,EI`; d and E·I
-        are told apart by the dynamics (the rod's ringing, the flight across the clearance), whose
-        oscillatory misfit leaves local minima along :math:`d\,EI = 	ext{const}` that several
-        starts can share. The raw cost is evaluated at ``valley_points`` values of E·I across its
-        bounds with d = preload / E·I (the nuisance parameters re-set by one Gauss–Newton step);
-        if one is lower than the fit's cost, the fit is continued from the lowest and kept if it
-        ends lower. A minimum no valley point undercuts is confirmed against this ambiguity.
-        """
-        pts = self._valley_points(problem, res.x)
-        if not pts:
-            return res, {"done": False, "reason": "subsidence and rod_bending_stiffness are not both fitted"}
-        sims0 = problem.counters.simulations
-        base = problem.cost(res.x)
-        scanned = []
-        for v in pts:
-            try:
-                w, c = self._nuisance_step(problem, v)
-            except (SolverError, ParameterError):
-                continue
-            scanned.append((c, w))
-        report = {"done": True, "points": len(pts), "cost": base,
-                  "costs": sorted(float(c) for c, _ in scanned)}
-        lower = [(c, w) for c, w in scanned if c < base]
-        moved = False
-        for c, w in sorted(lower, key=lambda t: t[0])[:self.options.valley_starts]:
-            log.info("the rod-preload valley holds a lower point (cost %.6g < %.6g at %s): continuing the fit "
-                     "from it", c, base, ", ".join(f"{n} = {x:.6g}" for n, x in problem.pvec.values(w).items()
-                                                    if n in ("subsidence", "rod_bending_stiffness")))
-            try:
-                new = self._local(problem, w)
-            except (SolverError, ParameterError):
-                continue
-            if problem.cost(new.x) < problem.cost(res.x):
-                res, moved = new, True
-        report.update(moved=moved, simulations=problem.counters.simulations - sims0,
-                      final_cost=float(problem.cost(res.x)))
-        if moved:  # the new minimum must itself hold against its valley
-            again = [self._nuisance_step(problem, v)[1] for v in self._valley_points(problem, res.x)]
-            report["moved_and_held"] = bool(all(c >= problem.cost(res.x) for c in again))
-            report["simulations"] = problem.counters.simulations - sims0
-        return res, report
-
     def _periodic(self, problem: Problem, res):
         r"""Check the warm-up is long enough at the optimum; if not, lengthen it and refit.
 
@@ -544,11 +496,11 @@ class Optimiser:
         if optimiser_converged and not explains and confirmed:
             message += (f"; model-adequacy warning: reduced chi^2 {chi2_stat:.3g} > {self.options.chi2_max:g}, "
                         "the model does not explain the data to the noise level, but the minimum is confirmed "
-                        "(two starts ended in it, and the rod-preload valley holds none lower): the estimate "
+                        "(no neighbouring minimum along the rod-preload valley is lower): the estimate "
                         "stands, its intervals include the model error")
         elif optimiser_converged and not explains:
             message += (f"; but the model does not explain the data: reduced chi^2 {chi2_stat:.3g} > "
-                        f"{self.options.chi2_max:g} and no second start confirmed the minimum (a wrong "
+                        f"{self.options.chi2_max:g} and the minimum was not confirmed against its valley (a wrong "
                         "basin, or a model error): NOT converged")
         profiles, profile_note, profile_info = self._profiles(problem, u, J, blocks, s2, converged)
         estimates, at_bound, too_wide, weak, weak_nuisance = {}, [], [], [], []

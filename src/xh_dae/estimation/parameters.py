@@ -39,6 +39,13 @@ known for a real machine, and the fit's estimates of the targets are biased by 1
 they are held at wrong values (issue 9), so they are fitted beside the targets. Their bounds
 come from the parameter set's [bounds] or, if absent, :func:`contact_bounds`. Contact nuisance
 parameters are reported but do not decide whether the fit is identifiable.
+
+The crosshead's vertical mass ``crosshead_mass`` is an *inertia* nuisance
+(:data:`INERTIA_NUISANCE`): the parameter set ties it to the reciprocating mass (the paper's
+model), but on a machine the piston and most of the rod ride in the cylinder and do not move
+with the crosshead vertically, and a tie held at 0.6–0.9 × m3 biased d by up to 42 % in the
+mismatch study (reports/estimation/mismatch/discussion.md). It is fitted beside the targets,
+from the tied value, and reported like the contact nuisances.
 """
 
 from __future__ import annotations
@@ -55,8 +62,12 @@ from ..physics.rod import second_moment
 
 #: the default parameters of ``xh-fit``
 DEFAULT_FIT = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
-#: model parameters fitted as nuisance by default (module doc, "Roles")
+#: contact parameters fitted as nuisance by default (module doc, "Roles")
 CONTACT_NUISANCE = ("restitution", "guide_clearance")
+#: the crosshead's vertical inertia, fitted apart from the reciprocating mass by default (module doc, "Roles")
+INERTIA_NUISANCE = ("crosshead_mass",)
+#: every model parameter fitted as nuisance by default
+MODEL_NUISANCE = CONTACT_NUISANCE + INERTIA_NUISANCE
 PHASE = "phase"
 BIAS_PREFIX = "bias:"
 GAIN_PREFIX = "gain:"
@@ -68,7 +79,8 @@ def contact_bounds(name: str, params) -> tuple[float, float]:
     Restitution: 0.1–0.99, the range of oil-lubricated to nearly elastic impacts; clearance: half
     to twice the nominal value (wear opens a guide clearance, and a drawing's value is nominal);
     contact stiffness: a tenth to ten times the nominal value (the shoe's lining, its oil film
-    and the guide's support are known to an order of magnitude at best).
+    and the guide's support are known to an order of magnitude at best); crosshead mass: a tenth
+    to twice the set's value (the vertical share of the reciprocating mass is rarely known).
     """
     if name == "restitution":
         return 0.1, 0.99
@@ -78,6 +90,9 @@ def contact_bounds(name: str, params) -> tuple[float, float]:
     if name == "guide_clearance":
         c = float(params["guide_clearance"])
         return 0.5 * c, 2.0 * c
+    if name == "crosshead_mass":
+        m = float(params["crosshead_mass"])
+        return 0.1 * m, 2.0 * m
     raise KeyError(name)
 
 
@@ -129,7 +144,7 @@ class FitParameter:
     kind
         ``"model"``, ``"derived"`` or ``"nuisance"``.
     role
-        ``"target"`` or ``"contact"`` (a model parameter fitted as nuisance, module doc).
+        ``"target"``, ``"contact"`` or ``"inertia"`` (a model parameter fitted as nuisance, module doc).
     log
         Log transformation (bounded with ``lower > 0``).
     scale
@@ -256,7 +271,8 @@ class ParameterVector:
         Add the nuisance phase, a bias for each channel in ``biases`` and a gain for each
         channel in ``gains``.
     contact
-        Model parameters among ``names`` fitted as contact nuisance (role ``"contact"``).
+        Model parameters among ``names`` fitted as nuisance: role ``"inertia"`` for those in
+        :data:`INERTIA_NUISANCE`, ``"contact"`` for the others.
     phase_initial
         Starting phase [rad].
     bias_scales
@@ -279,7 +295,7 @@ class ParameterVector:
         for n in names:
             item = self._make(n, bounds.get(n), initial.get(n))
             if n in contact:
-                item.role = "contact"
+                item.role = "inertia" if n in INERTIA_NUISANCE else "contact"
             self.items.append(item)
         if phase:
             self.items.append(FitParameter(PHASE, "rad", float(phase_initial), -np.inf, np.inf,

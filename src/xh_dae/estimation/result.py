@@ -238,10 +238,12 @@ class FitResult:
     converged
         The optimiser met a convergence criterion **and** the estimate can be trusted: the fit
         explains the data (reduced χ² at most ``chi2_max``, see :attr:`explains_data`), or the
-        same minimum was reached from two different starts (:attr:`minimum_confirmed`), so
-        that the misfit is model error, not a wrong basin.
+        minimum is confirmed (:attr:`minimum_confirmed`), so that the misfit is model error,
+        not a wrong basin.
     minimum_confirmed
-        At least two starts of the initialisation ended in the same minimum.
+        No neighbouring minimum along the rod-preload valley is lower
+        (:func:`~xh_dae.estimation.valley.walk`; where d and E·I are not both fitted: two
+        starts of the initialisation ended in it).
     model_adequacy
         :func:`~xh_dae.estimation.adequacy.model_adequacy`: reduced χ², residual power by
         frequency band and by crank-angle segment, and a warning when the model does not

@@ -43,7 +43,7 @@ from scipy.optimize import least_squares
 from ..errors import ParameterError, SolverError, UsageError
 from ..physics.kinematics import crank_speed
 from .dataset import Dataset
-from .parameters import BIAS_PREFIX, CONTACT_NUISANCE, GAIN_PREFIX, PHASE, ParameterVector
+from .parameters import BIAS_PREFIX, GAIN_PREFIX, MODEL_NUISANCE, PHASE, ParameterVector
 from .problem import Problem
 from .simulate import Simulator
 
@@ -202,7 +202,7 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
         return out
     values = {k: e.value for k, e in result.estimates.items()}
     # contact nuisance parameters are held at the main fit's values, the sensor gains too
-    contact = {k: values[k] for k in CONTACT_NUISANCE if k in values and k not in names}
+    contact = {k: values[k] for k in MODEL_NUISANCE if k in values and k not in names}
     if contact:
         params = params.updated(contact)
     biases = [k[len(BIAS_PREFIX):] for k in values if k.startswith(BIAS_PREFIX)]

@@ -1,0 +1,149 @@
+r"""The rod-preload valley :math:`d\,EI = \text{const}`: its row of local minima, and the walk along it.
+
+The quasi-static physics sees only the rod preload :math:`F_v = 3\,d\,EI/L^3`; d and E·I are
+told apart by the dynamics, mainly by the rod's ringing after each impact (its natural
+frequencies scale with :math:`\sqrt{EI}`). Along the valley the least-squares cost is therefore
+rippled: it has a local minimum each time the ringing slips by one period against the impacts.
+The minima lie about a factor 1.25 apart in E·I on the default machine, and the one at the truth
+lies below its neighbours by far more than the noise allows (reduced χ² 0.92 against 1.36 and
+1.62 for one record of the recovery study). A fit that starts from a smoothed-signal
+initialisation often ends in a neighbouring minimum, and further starts from the same
+initialisation end there too, so agreement between such starts says nothing about the valley.
+
+The walk (:func:`walk`) tests the minimum against its neighbours. From a fitted minimum, a local
+fit starts from each neighbouring valley point: E·I multiplied or divided by ``ratio``, d divided
+or multiplied by it (the preload kept), all other parameters as fitted. A neighbour that ends
+lower becomes the minimum, and the walk goes on in its direction. A minimum that no neighbour
+undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
+minimum that explains the data. The neighbours' fits are capped
+at ``evaluations`` least-squares evaluations (a wrong basin need not be fitted to the end); one
+that ends lower is continued to convergence.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError, SolverError
+
+log = logging.getLogger(__name__)
+
+SUBSIDENCE, STIFFNESS = "subsidence", "rod_bending_stiffness"
+
+
+@dataclass
+class WalkOptions:
+    """Settings of :func:`walk`.
+
+    ``ratio`` is the E·I factor between neighbouring valley points (the spacing of the ripple's
+    minima, module doc); ``max_steps`` bounds the moves; ``evaluations`` caps a neighbour's fit;
+    ``same`` is the relative cost difference below which a neighbour is no lower (the fits'
+    ``ftol`` is 1e-6, and a neighbour that returns to the same minimum differs by less).
+    """
+
+    ratio: float = 1.25
+    max_steps: int = 6
+    evaluations: int = 12
+    same: float = 2e-3
+
+    def validate(self) -> None:
+        from ..errors import UsageError
+
+        if not self.ratio > 1.0:
+            raise UsageError(f"valley ratio {self.ratio} must be > 1", "e.g. 1.25")
+        if self.max_steps < 0 or self.evaluations < 2:
+            raise UsageError("valley max_steps must be >= 0 and evaluations >= 2", "e.g. 6 and 12")
+
+
+def applicable(pvec) -> bool:
+    """Whether the walk applies: both d and E·I are fitted."""
+    return SUBSIDENCE in pvec.names and STIFFNESS in pvec.names
+
+
+def neighbour(pvec, u: np.ndarray, factor: float) -> np.ndarray | None:
+    r"""The valley point at E·I × ``factor``, d ÷ ``factor`` (preload kept), or None outside the bounds.
+
+    A point beyond a bound is moved onto it if that still leaves a step of at least
+    :math:`\sqrt{\text{factor}}` (half the spacing in log E·I); otherwise there is no neighbour.
+    """
+    i_d, i_e = pvec.index(SUBSIDENCE), pvec.index(STIFFNESS)
+    dit, eit = pvec.items[i_d], pvec.items[i_e]
+    d, ei = dit.from_u(u[i_d]), eit.from_u(u[i_e])
+    load = d * ei
+    lo = max(eit.lower, load / dit.upper if dit.upper > 0 else eit.lower)
+    hi = eit.upper if dit.lower <= 0 else min(eit.upper, load / dit.lower)
+    target = float(np.clip(ei * factor, lo, hi))
+    if abs(math.log(target / ei)) < 0.5 * abs(math.log(factor)):
+        return None
+    v = u.copy()
+    v[i_e], v[i_d] = eit.to_u(target), dit.to_u(load / target)
+    lo_u, hi_u = pvec.u_bounds
+    return np.clip(v, lo_u, hi_u)
+
+
+def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop_cost: float = 0.0):
+    """Walk along the rod-preload valley from the fitted minimum ``res`` (module doc).
+
+    Parameters
+    ----------
+    problem
+        The :class:`~xh_dae.estimation.problem.Problem` (its ``cost`` and ``pvec``).
+    local
+        ``local(u0, max_evaluations) -> least-squares result``: the optimiser's local fit
+        (``max_evaluations`` None: to convergence).
+    res
+        The fitted minimum (a scipy ``least_squares`` result).
+    options
+        :class:`WalkOptions`.
+    stop_cost
+        The walk ends as soon as the minimum's cost is at most this (it explains the data).
+
+    Returns
+    -------
+    res, report
+        The lowest minimum found and a report: ``held`` (no neighbour of it is lower),
+        ``moved``, ``steps`` (every neighbour tried: factor, E·I, d and cost at its end,
+        whether it was lower), ``simulations``.
+    """
+    o = options or WalkOptions()
+    pvec = problem.pvec
+    sims0 = problem.counters.simulations
+    best, best_cost = res, float(problem.cost(res.x))
+    steps, moved, held, moves = [], False, True, 0
+    pending = [o.ratio, 1.0 / o.ratio]
+    while pending and best_cost > stop_cost:
+        factor = pending.pop(0)
+        v = neighbour(pvec, best.x, factor)
+        if v is None:
+            continue
+        try:
+            trial = local(v, o.evaluations)
+            cost = float(problem.cost(trial.x))
+            lower = bool(cost < best_cost * (1.0 - o.same))
+            if lower:  # a lower basin: fit it to the end
+                trial = local(trial.x, None)
+                cost = float(problem.cost(trial.x))
+        except (SolverError, ParameterError) as e:
+            steps.append({"factor": factor, "error": str(e)})
+            held = False
+            continue
+        values = pvec.values(trial.x)
+        steps.append({"factor": factor, STIFFNESS: values[STIFFNESS], SUBSIDENCE: values[SUBSIDENCE],
+                      "cost": cost, "lower": lower})
+        log.info("valley neighbour at E*I x %.3g: cost %.6g (%s %.6g) at d = %.6g, E*I = %.6g", factor, cost,
+                 "lower than" if lower else "not below", best_cost, values[SUBSIDENCE], values[STIFFNESS])
+        if not (lower and cost < best_cost):
+            continue
+        best, best_cost, moved, moves = trial, cost, True, moves + 1
+        if moves >= o.max_steps:
+            held = False  # the walk was cut short: the last minimum's neighbour is untested
+            break
+        pending = [factor]  # go on in this direction; the way back is known higher
+    report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moved, "held": held,
+              "cost": best_cost, "simulations": problem.counters.simulations - sims0}
+    return best, report

@@ -1,0 +1,124 @@
+"""The rod-preload valley walk (:mod:`xh_dae.estimation.valley`) on a made-up rippled cost.
+
+The cost here is a row of local minima along d·E·I = const, one every factor 1.25 in E·I (the
+spacing the module documents), the lowest at index 0; the stand-in local fit goes to the
+nearest minimum of the row. So the expected walks follow from the construction alone: from
+minimum k the walk must end at 0 after |k| moves, every move keeps the preload d·E·I, and the
+minimum holds once both neighbours are higher. The real fits it serves are tested in
+``test_estimation_mismatch.py`` and by the recovery study.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from xh_dae.errors import SolverError
+from xh_dae.estimation.parameters import ParameterVector
+from xh_dae.estimation.valley import WalkOptions, neighbour, walk
+
+EI0 = 50_000.0  # [N m^2] the lowest minimum of the made-up row
+D0 = 3.0e-4  # [m]
+STEP = math.log(1.25)
+
+
+def _index(ei: float) -> float:
+    return math.log(ei / EI0) / STEP
+
+
+class Rippled:
+    """A stand-in problem: ``cost`` is 1 + k² at the k-th minimum of the row (k = log(E·I/EI0)/log 1.25)."""
+
+    def __init__(self, pvec, fail_at=None):
+        self.pvec = pvec
+        self.counters = SimpleNamespace(simulations=0)
+        self.fail_at = fail_at
+
+    def cost(self, u) -> float:
+        k = _index(self.pvec.values(u)["rod_bending_stiffness"])
+        return 1000.0 * (1.0 + k * k)
+
+    def local(self, u0, max_evaluations):
+        """Go to the nearest minimum of the row along the valley (the preload kept)."""
+        self.counters.simulations += 10
+        v = self.pvec.values(u0)
+        k = round(_index(v["rod_bending_stiffness"]))
+        if self.fail_at is not None and k == self.fail_at:
+            raise SolverError("made-up failure")
+        ei = EI0 * 1.25 ** k
+        x = u0.copy()
+        x[self.pvec.index("rod_bending_stiffness")] = self.pvec.items[self.pvec.index("rod_bending_stiffness")].to_u(ei)
+        x[self.pvec.index("subsidence")] = self.pvec.items[self.pvec.index("subsidence")].to_u(
+            D0 * EI0 / ei)
+        return SimpleNamespace(x=x)
+
+
+@pytest.fixture
+def pvec(default_params):
+    return ParameterVector(default_params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
+
+
+def _at(pvec, k: int) -> SimpleNamespace:
+    ei = EI0 * 1.25 ** k
+    return SimpleNamespace(x=pvec.to_u({"subsidence": D0 * EI0 / ei, "reciprocating_mass": 60.0,
+                                        "rod_bending_stiffness": ei}))
+
+
+@pytest.mark.parametrize("k0", [-2, -1, 1, 2])
+def test_walk_ends_at_the_lowest_minimum_of_the_row(pvec, k0):
+    p = Rippled(pvec)
+    res, rep = walk(p, p.local, _at(pvec, k0))
+    v = pvec.values(res.x)
+    assert _index(v["rod_bending_stiffness"]) == pytest.approx(0.0, abs=1e-9)
+    # the preload d·E·I is that of the start (the walk moves along the valley only)
+    assert v["subsidence"] * v["rod_bending_stiffness"] == pytest.approx(D0 * EI0, rel=1e-9)
+    assert rep["moved"] and rep["held"]
+    moves = [s for s in rep["steps"] if s["lower"]]
+    assert len(moves) == abs(k0)
+    # the way back is never retried: at most one wrong-direction try (first try upwards from below
+    # needs none; from above, ×1.25 is tried first and is higher) and one overshoot at the end
+    assert len(rep["steps"]) <= abs(k0) + 2
+    assert rep["simulations"] == 10 * (len(rep["steps"]) + len(moves))
+
+
+def test_a_minimum_whose_neighbours_are_higher_holds(pvec):
+    p = Rippled(pvec)
+    res, rep = walk(p, p.local, _at(pvec, 0))
+    assert rep["held"] and not rep["moved"]
+    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8]
+    assert np.array_equal(res.x, _at(pvec, 0).x)
+
+
+def test_walk_stops_at_a_minimum_that_explains_the_data(pvec):
+    p = Rippled(pvec)
+    # cost at k = -1 is 2000: stop there, and do not try its neighbour
+    res, rep = walk(p, p.local, _at(pvec, -2), stop_cost=2000.5)
+    assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(-1.0, abs=1e-9)
+    assert len(rep["steps"]) == 1
+
+
+def test_a_walk_cut_short_or_failing_does_not_hold(pvec):
+    p = Rippled(pvec)
+    _, rep = walk(p, p.local, _at(pvec, -3), WalkOptions(max_steps=1))
+    assert rep["moved"] and not rep["held"]
+    p = Rippled(pvec, fail_at=1)
+    _, rep = walk(p, p.local, _at(pvec, 0))
+    assert not rep["held"] and "error" in rep["steps"][0]
+
+
+def test_neighbour_keeps_the_preload_and_respects_the_bounds(pvec):
+    eit = pvec.items[pvec.index("rod_bending_stiffness")]
+    u = _at(pvec, 0).x
+    v = neighbour(pvec, u, 1.25)
+    vals = pvec.values(v)
+    assert vals["rod_bending_stiffness"] == pytest.approx(1.25 * EI0, rel=1e-12)
+    assert vals["subsidence"] * vals["rod_bending_stiffness"] == pytest.approx(D0 * EI0, rel=1e-12)
+    # just below the upper bound: the neighbour beyond it moves onto the bound only when that is
+    # still at least half a step (a factor 1.25^0.5) away, otherwise there is none
+    near = pvec.to_u({"subsidence": 1e-4, "reciprocating_mass": 60.0, "rod_bending_stiffness": eit.upper / 1.05})
+    assert neighbour(pvec, near, 1.25) is None
+    mid = pvec.to_u({"subsidence": 1e-4, "reciprocating_mass": 60.0, "rod_bending_stiffness": eit.upper / 1.15})
+    assert pvec.values(neighbour(pvec, mid, 1.25))["rod_bending_stiffness"] == pytest.approx(eit.upper, rel=1e-9)
