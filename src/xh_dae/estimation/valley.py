@@ -12,8 +12,10 @@ initialisation end there too, so agreement between such starts says nothing abou
 
 The walk (:func:`walk`) tests the minimum against its neighbours. From a fitted minimum, a local
 fit starts from each neighbouring valley point: E·I multiplied or divided by ``ratio``, d divided
-or multiplied by it (the preload kept), all other parameters as fitted. A neighbour that ends
-lower becomes the minimum, and the walk goes on in its direction. A minimum that no neighbour
+or multiplied by it (the preload kept), all other parameters as fitted. The lower of the two, if
+lower than the minimum, becomes the minimum, and the walk goes on in its direction (both are
+tried: a start between two basins can have a lower neighbour on each side, and the first one
+tried may lead away from the truth). A minimum that no neighbour
 undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
 minimum that explains the data. The neighbours' fits are capped
 at ``evaluations`` least-squares evaluations (a wrong basin need not be fitted to the end); one
@@ -114,13 +116,14 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     pvec = problem.pvec
     sims0 = problem.counters.simulations
     best, best_cost = res, float(problem.cost(res.x))
-    steps, moved, held, moves = [], False, True, 0
-    pending = [o.ratio, 1.0 / o.ratio]
-    while pending and best_cost > stop_cost:
-        factor = pending.pop(0)
+    steps, held = [], True
+
+    def attempt(factor):
+        """The fit from ``best``'s neighbour at ``factor``: (result, cost) if it ends lower, else None."""
+        nonlocal held
         v = neighbour(pvec, best.x, factor)
         if v is None:
-            continue
+            return None
         try:
             trial = local(v, o.evaluations)
             cost = float(problem.cost(trial.x))
@@ -131,19 +134,37 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         except (SolverError, ParameterError) as e:
             steps.append({"factor": factor, "error": str(e)})
             held = False
-            continue
+            return None
         values = pvec.values(trial.x)
+        lower = lower and cost < best_cost
         steps.append({"factor": factor, STIFFNESS: values[STIFFNESS], SUBSIDENCE: values[SUBSIDENCE],
                       "cost": cost, "lower": lower})
         log.info("valley neighbour at E*I x %.3g: cost %.6g (%s %.6g) at d = %.6g, E*I = %.6g", factor, cost,
                  "lower than" if lower else "not below", best_cost, values[SUBSIDENCE], values[STIFFNESS])
-        if not (lower and cost < best_cost):
-            continue
-        best, best_cost, moved, moves = trial, cost, True, moves + 1
+        return (trial, cost) if lower else None
+
+    # both neighbours of the start: the lower one sets the direction (a start between two basins
+    # may have a lower neighbour on each side; the greedy first one can lead away from the truth)
+    found = []
+    for factor in (o.ratio, 1.0 / o.ratio):
+        got = attempt(factor)
+        if got is not None:
+            found.append((got[1], factor, got[0]))
+            if got[1] <= stop_cost:
+                break
+    moves, direction = 0, None
+    if found:
+        cost, direction, trial = min(found, key=lambda t: t[0])
+        best, best_cost, moves = trial, cost, 1
+    while direction is not None and best_cost > stop_cost:
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
-        pending = [factor]  # go on in this direction; the way back is known higher
-    report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moved, "held": held,
-              "cost": best_cost, "simulations": problem.counters.simulations - sims0}
+        got = attempt(direction)  # on in this direction; the way back is known higher
+        if got is None:
+            break
+        best, best_cost = got
+        moves += 1
+    report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moves > 0, "held": held,
+              "moves": moves, "cost": best_cost, "simulations": problem.counters.simulations - sims0}
     return best, report
