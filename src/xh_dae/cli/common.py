@@ -191,8 +191,6 @@ def apply_pressure_card(args: argparse.Namespace, params):
     """
     if getattr(args, "pressure_card", None) is None:
         if getattr(args, "pressure_units", None) is not None:
-            from ..errors import UsageError
-
             raise UsageError("--pressure-units needs --pressure-card", "give the card: --pressure-card FILE.csv")
         return params
     from ..errors import DataError

@@ -17,16 +17,24 @@ Synthetic data with known truth: :mod:`.synth`. One call does it all::
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
+from ..physics.kinematics import crank_speed
 from .dataset import Dataset, load_dataset
 from .initialise import Initialiser, InitOptions
 from .optimiser import Optimiser, OptimiserOptions
-from .parameters import CONTACT_NUISANCE, DEFAULT_FIT, MODEL_NUISANCE, DERIVED, FitParameter, ParameterVector
+from .measured import measured_parameters
+from .parameters import (CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, MODEL_NUISANCE, FitParameter, ParameterVector,
+                         contact_bounds, parse_fit_names)
 from .problem import Problem, noise_level
 from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "MODEL_NUISANCE", "DERIVED", "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "MODEL_NUISANCE", "Dataset", "FitParameter", "FitResult",
+           "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 
@@ -50,15 +58,6 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     with measured pressure columns on the window's pressure card (:func:`~xh_dae.estimation.measured.measured_parameters`). See
     :class:`~xh_dae.estimation.optimiser.Optimiser`.
     """
-    import math
-
-    import numpy as np
-
-    from ..physics.kinematics import crank_speed
-    from .parameters import contact_bounds, parse_fit_names
-
-    from .measured import measured_parameters
-
     data = data.window(2 * math.pi / crank_speed(params), revolutions, start_revolution)
     params = measured_parameters(data, params)  # a keyphasor's speed, measured pressures
     names = parse_fit_names(names)

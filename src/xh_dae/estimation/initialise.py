@@ -110,7 +110,8 @@ class InitOptions:
         Simulations per refinement (:func:`broyden_lm`).
     valley, valley_starts
         Points of the scan along the rod-preload valley, and how many of them start a
-        continuation.
+        continuation (one in the fast pass: its two starts then come from two scan minima, and
+        the optimiser's valley walk, :mod:`~xh_dae.estimation.valley`, covers the valley).
     profile, profile_evaluations
         Profile the valley scan: at every valley point re-fit the other parameters (d held) with
         this many simulations, so that a valley that is not exactly d·E·I = const is followed.
@@ -126,7 +127,7 @@ class InitOptions:
     rtol: float = 1e-6
     max_evaluations: int = 12
     valley: int = 12
-    valley_starts: int = 2
+    valley_starts: int = 1
     profile: bool = False
     profile_evaluations: int = 6
 
@@ -138,7 +139,7 @@ class InitOptions:
         # basins at 5 % noise in the recovery study; the cost stays bounded because the pass stops at
         # the first start that explains the data (reports/estimation/discussion.md)
         return cls(points=1440, widths_deg=(9.0, 3.0, 1.0), scan=(21, 11), starts=5, max_evaluations=16,
-                   valley=30, profile=True)
+                   valley=30, valley_starts=2, profile=True)
 
     def validate(self) -> None:
         from ..errors import UsageError

@@ -12,8 +12,9 @@ Multistart. The starting points come from :class:`~xh_dae.estimation.initialise.
 (seeded scan of the smoothed cost): the best candidate is continued and fitted; if the fitted
 reduced :math:`\chi^2` exceeds ``accept_chi2`` (the fit explains the data worse than the noise
 would allow: a local minimum, or model error), it is walked along the rod-preload valley (below)
-and, unless that confirms it, the next candidate is tried (``max_starts``). If none
-is accepted or confirmed, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
+and the next candidate is tried (``max_starts``; the fast pass's candidates come from distinct
+scan minima, since the walk covers the valley). If none is accepted and the best is not
+confirmed, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
 points join the first pass's, profiled valley scans, finer bins, three smoothing widths)
 supplies up to ``max_starts_thorough`` more; the best fit is kept. Easy
 cases thus cost one fast pass, hard ones (light crosshead, estimates near a bound) more.
@@ -47,9 +48,11 @@ standard errors at 1 % noise. A fit *explains the data* when its reduced χ² is
 of wrong minima is the rod-preload valley d·E·I = const, whose cost has a row of local minima
 (:mod:`~xh_dae.estimation.valley`): every start that does not explain the data is therefore
 walked along it (:func:`~xh_dae.estimation.valley.walk`: local fits from the neighbouring valley
-points, moving on while they end lower), and the minimum is confirmed when none of its
-neighbours ends lower; the remaining starts and the thorough pass are then skipped, since more
-starts cannot lower a misfit that is model error. (Two starts of one initialisation that end in
+points, moving on while they end lower), and the best minimum of a pass is confirmed when none
+of its neighbours ends lower; the thorough pass is then skipped, since more starts cannot lower a
+misfit that is model error. Both starts of the fast pass are fitted and walked: a start from a
+wrong mass region ends in a minimum that holds along its valley (study case 12 of the mismatch
+study: χ² 4.8 with m3 +5 % and d +24 %). (Two starts of one initialisation that end in
 the same point do not confirm it: they come from the same smoothed-signal minimum and share its
 wrong basin, as 18 of the recovery study's 60 fits did; that rule is kept only where the walk
 does not apply, d or E·I not fitted.) An unconfirmed fit above ``chi2_max`` may sit in a wrong
@@ -59,23 +62,12 @@ Continuation: every start is first fitted on the residual band-limited to ``cont
 (300 Hz, :meth:`~xh_dae.estimation.problem.Problem.set_lowpass`), where the bounce details that
 make the landscape rough in the contact parameters are filtered out, then on the full residual.
 
-Restarts (``ci = "profile"``): when the profile finds a re-fitted point whose Σ r̃² (the sum of
-squares scaled by the fit's residual variances, :mod:`~xh_dae.estimation.profile`) is lower than
-the fit's optimum by more than ``ProfileOptions.rebase_limit`` (0.25, i.e. the cost ½Σr² lower
-by more than 0.125 s², 3 % of the profile threshold q s²/2 with q = 3.84) — exactly the case in
-which its intervals are rejected because the fit stopped short of a minimum — the fit is
-continued from that point with the same least-squares settings as the fit (``_local``, then the
-warm-up check and the polish) and profiled again, at most ``max_restarts`` (2) times
-(:meth:`Optimiser._restart`). The continued fit is kept only if its cost, at the fit's
-tolerance, is below the old one. The restarts are logged and recorded in
-``evaluations["restarts"]``, ``evaluations["restart_simulations"]`` (the continued fits),
-``evaluations["rejected_profile_simulations"]`` (the profiles that triggered them) and
-``profile["restarts"]`` / ``settings["restarts"]`` (start, drop, cost before and after). The
-threshold is the profile's own: a smaller drop leaves the intervals trusted, so continuing the
-fit would change the estimates by less than 0.25/(2q) ≈ 3 % of a half-width; a larger one would
-otherwise cost the fit its profile intervals (what a restart did in the recovery study:
-reports/estimation/discussion.md). A fit
-with reduced χ² above ``chi2_max`` gets no profile and hence no restart.
+Restarts (``ci = "profile"``): when the profile finds a re-fitted point below the fit's optimum
+by more than ``ProfileOptions.rebase_limit`` — the case in which its intervals are rejected
+because the fit stopped short of a minimum — the fit is continued from that point and profiled
+again, at most ``max_restarts`` times (:meth:`Optimiser._restart`, which gives the threshold's
+reason and what is recorded). A fit with reduced χ² above ``chi2_max`` gets no profile and hence
+no restart.
 
 Intervals: ``ci = "sandwich"`` (default) reports 95 % intervals from the Newey–West covariance of
 :mod:`~xh_dae.estimation.result` (``hac_lag_deg`` of crank angle), per parameter the wider of it
@@ -98,12 +90,11 @@ from scipy.optimize import least_squares
 from ..errors import ParameterError, SolverError, UsageError
 from .adequacy import model_adequacy
 from .initialise import Initialiser, InitOptions
-from .parameters import PHASE
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
 from . import valley
 from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, WEAK_HALF_WIDTH, Estimate, FitResult, covariance,
-                     identifiability, sandwich_covariance, t_quantile)
+                     derived_estimates, identifiability, sandwich_covariance, t_quantile)
 from .valley import WalkOptions
 
 log = logging.getLogger(__name__)
@@ -311,14 +302,18 @@ class Optimiser:
                         if chi2 <= self.options.accept_chi2:
                             accepted = True
                             break
-                        if walked.get("held") or (not walked.get("done") and confirmations(pvec, fits) >= 2):
-                            confirmed = True  # model error, not a wrong basin: more starts cannot help
-                            log.info("the minimum holds (reduced chi^2 %.4g): %s; the misfit is model error, "
-                                     "not a local minimum", chi2, "no neighbour along the rod-preload valley ends "
-                                     "lower" if walked.get("done") else "two starts ended in it")
-                            break
                         if k + 1 >= max_starts:
                             break
+                    # the pass's best minimum holds against its valley (or, without a valley to walk,
+                    # two starts ended in it): model error, not a wrong basin; more starts cannot help
+                    k_best = min(range(len(fits)), key=lambda j: fits[j][0])
+                    best_walk = walks[k_best][1]
+                    if not accepted and (best_walk.get("held") if best_walk.get("done")
+                                         else confirmations(pvec, fits) >= 2):
+                        confirmed = True
+                        log.info("the minimum holds (reduced chi^2 %.4g): %s; the misfit is model error, "
+                                 "not a local minimum", fits[k_best][0], "no neighbour along the rod-preload "
+                                 "valley ends lower" if best_walk.get("done") else "two starts ended in it")
                     pass_reports.append({"pass": label, **ini.report()})
                     if accepted or confirmed:
                         break
@@ -367,6 +362,15 @@ class Optimiser:
 
     def _restart(self, problem: Problem, res, result: FitResult, restarts: list):
         r"""Continue the fit from a point the profile found below the optimum (module doc).
+
+        Due when the profile's lowest re-fitted point has a Σ r̃² (the sum of squares scaled by the
+        fit's residual variances, :mod:`~xh_dae.estimation.profile`) below the optimum's by more
+        than ``ProfileOptions.rebase_limit`` (0.25: the cost ½Σr² lower by 0.125 s², 3 % of the
+        profile threshold q s²/2 with q = 3.84). A smaller drop leaves the intervals trusted, and
+        continuing would move the estimates by less than 0.25/(2q) ≈ 3 % of a half-width. The
+        continued fit (``_local``, the warm-up check, the polish) is kept only if its cost is below
+        the old one. Recorded in ``evaluations["restarts"]``, ``["restart_simulations"]``,
+        ``["rejected_profile_simulations"]`` and ``profile["restarts"]`` / ``settings["restarts"]``.
 
         Parameters
         ----------
@@ -541,7 +545,7 @@ class Optimiser:
                 if pvec.items[k].name in targets and pvec.items[k].name not in weak + too_wide:
                     weak.append(pvec.items[k].name)
         ident = identifiability(J, pvec.names, corr, at_bound, too_wide, weak, weak_nuisance)
-        derived = self._derived(pvec, values, estimates)
+        derived = derived_estimates(pvec, estimates)
         model = ev.model or {}
         rms = {c: float(np.sqrt(np.mean((model[c] - problem.data.channels[c]) ** 2))) if model else float("nan")
                for c in problem.channels}
@@ -702,31 +706,3 @@ class Optimiser:
                     saved)
         finally:
             problem.jacobian_method = saved
-
-    @staticmethod
-    def _derived(pvec, values, estimates) -> dict:
-        """E·I <-> E, and the phase in degrees (value, stderr, 95 % interval)."""
-        out = {}
-        from ..physics.rod import second_moment
-
-        inertia = second_moment(pvec.params)
-        if "rod_bending_stiffness" in estimates:
-            e = estimates["rod_bending_stiffness"]
-            out["rod_youngs_modulus"] = {"value": e.value / inertia, "stderr": e.stderr / inertia,
-                                         "ci95": [e.ci95[0] / inertia, e.ci95[1] / inertia], "unit": "Pa"}
-        if "rod_youngs_modulus" in estimates:
-            e = estimates["rod_youngs_modulus"]
-            out["rod_bending_stiffness"] = {"value": e.value * inertia, "stderr": e.stderr * inertia,
-                                            "ci95": [e.ci95[0] * inertia, e.ci95[1] * inertia],
-                                            "unit": "N m^2"}
-        if PHASE in estimates:
-            e = estimates[PHASE]
-            wrapped = math.degrees(e.value) % 360.0
-            shift = wrapped - math.degrees(e.value)
-            out["phase_deg"] = {"value": wrapped, "stderr": math.degrees(e.stderr),
-                                "ci95": [math.degrees(e.ci95[0]) + shift, math.degrees(e.ci95[1]) + shift],
-                                "unit": "deg"}
-        if pvec.tie_crosshead and "reciprocating_mass" in estimates:
-            out["crosshead_mass"] = {"value": estimates["reciprocating_mass"].value,
-                                     "unit": "kg", "note": "tied to reciprocating_mass"}
-        return out

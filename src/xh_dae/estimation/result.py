@@ -58,6 +58,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import stats
 
+from ..physics.rod import second_moment
+from .parameters import PHASE
+
 CORRELATION_LIMIT = 0.95
 RANK_TOL = 1e-8
 #: Bartlett window of the sandwich covariance [deg of crank angle]: the length of an impact's
@@ -393,6 +396,32 @@ class FitResult:
         for m in self.identifiability.get("messages", []):
             lines.append(f"    - {m}")
         return "\n".join(lines)
+
+
+def derived_estimates(pvec, estimates: dict) -> dict:
+    """Estimates derived from the fitted ones: E·I <-> E (through the rod's second moment of area),
+    the phase in degrees wrapped to [0, 360), the tied crosshead mass (value, stderr, 95 % interval)."""
+    out = {}
+    inertia = second_moment(pvec.params)
+    if "rod_bending_stiffness" in estimates:
+        e = estimates["rod_bending_stiffness"]
+        out["rod_youngs_modulus"] = {"value": e.value / inertia, "stderr": e.stderr / inertia,
+                                     "ci95": [e.ci95[0] / inertia, e.ci95[1] / inertia], "unit": "Pa"}
+    if "rod_youngs_modulus" in estimates:
+        e = estimates["rod_youngs_modulus"]
+        out["rod_bending_stiffness"] = {"value": e.value * inertia, "stderr": e.stderr * inertia,
+                                        "ci95": [e.ci95[0] * inertia, e.ci95[1] * inertia], "unit": "N m^2"}
+    if PHASE in estimates:
+        e = estimates[PHASE]
+        wrapped = math.degrees(e.value) % 360.0
+        shift = wrapped - math.degrees(e.value)
+        out["phase_deg"] = {"value": wrapped, "stderr": math.degrees(e.stderr),
+                            "ci95": [math.degrees(e.ci95[0]) + shift, math.degrees(e.ci95[1]) + shift],
+                            "unit": "deg"}
+    if pvec.tie_crosshead and "reciprocating_mass" in estimates:
+        out["crosshead_mass"] = {"value": estimates["reciprocating_mass"].value,
+                                 "unit": "kg", "note": "tied to reciprocating_mass"}
+    return out
 
 
 def t_quantile(dof: int) -> float:
