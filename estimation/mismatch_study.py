@@ -348,6 +348,9 @@ def run_case(item: dict) -> dict:
                 "explains_data": summary.get("explains_data"), "identifiable": summary.get("identifiable"),
                 "simulations": ev.get("simulations"), "profile_simulations": ev.get("profile_simulations", 0),
                 "flags": " | ".join(msgs), "message": summary.get("message", "")})
+    widening = (summary.get("settings") or {}).get("model_error") or {}
+    row["model_error_factor"] = widening.get("factor", 1.0)  # the d interval's widening (1: none)
+    row["dof"] = widening.get("dof", float("nan"))
     for q, (name, unit, _) in QUANTITIES.items():
         v, ci, method = _estimate(summary, name)
         row.update({f"{q}_est [{unit}]": v, f"{q}_ci_lo [{unit}]": ci[0], f"{q}_ci_hi [{unit}]": ci[1],
@@ -429,6 +432,43 @@ def group_statistics(g: pd.DataFrame, t: dict) -> dict:
             "median_simulations": float(np.median(sims)) if sims.size else float("nan")}
 
 
+def coverage_by_method(g: pd.DataFrame, cfg: dict, kappa: float) -> dict:
+    """Coverage and median relative half-width of d's 95 % interval, by interval method.
+
+    ``sandwich``: the recorded interval divided by its recorded model-error widening (the
+    sandwich-or-linearised interval alone); ``model-error``: that interval widened by
+    :func:`xh_dae.estimation.result.model_error_factor` at ``kappa`` from the recorded reduced χ²
+    and degrees of freedom (for rows without ``dof``: residuals of the config's record, two
+    channels, minus 11 parameters). d is linear in the fit's coordinates, so the widening
+    scales its half-width exactly.
+    """
+    from xh_dae.estimation.result import model_error_factor
+    from xh_dae.parameters import load_parameter_set
+
+    s = cfg["study"]
+    rpm = float(load_parameter_set(s["parameter_set"])["speed_rpm"])
+    n_default = len(s["channels"]) * round(s["cycles"] * 60.0 / rpm * s["rate_Hz"]) - 11
+    dt = g["d_true [m]"].to_numpy(dtype=float)
+    est = g["d_est [m]"].to_numpy(dtype=float)
+    half = (g["d_ci_hi [m]"].to_numpy(dtype=float) - g["d_ci_lo [m]"].to_numpy(dtype=float)) / 2
+    rec = g["model_error_factor"].to_numpy(dtype=float) if "model_error_factor" in g else np.ones(len(g))
+    rec = np.where(np.isfinite(rec), rec, 1.0)
+    dof = g["dof"].to_numpy(dtype=float) if "dof" in g else np.full(len(g), np.nan)
+    dof = np.where(np.isfinite(dof), dof, n_default)
+    chi2 = g["chi2_reduced"].to_numpy(dtype=float)
+    base = half / rec
+    widened = base * np.array([model_error_factor(c, int(k), kappa) if np.isfinite(c) else np.nan
+                               for c, k in zip(chi2, dof)])
+    out = {}
+    for name, h in (("sandwich", base), ("sandwich+model-error", widened)):
+        ok = np.isfinite(est) & np.isfinite(h)
+        cov = ok & (np.abs(est - dt) <= h)
+        out[name] = {"covered": int(cov.sum()), "cases": len(g), "coverage": float(cov.sum() / len(g)) if len(g) else
+                     float("nan"), "median_half_width_rel": float(np.median((h / dt)[ok])) if ok.any() else float("nan")}
+    out["kappa"] = kappa
+    return out
+
+
 def statistics(df: pd.DataFrame, cfg: dict) -> dict:
     """Per set: per class and ``all`` (:func:`group_statistics`), and the targets with met/missed."""
     t = cfg["targets"]
@@ -441,8 +481,11 @@ def statistics(df: pd.DataFrame, cfg: dict) -> dict:
         per = {c: group_statistics(g[g["class"] == c], t) for c in classes}
         per["all"] = group_statistics(g, t)
         methods = g["interval_method"].fillna("").astype(str) if "interval_method" in g else pd.Series([], dtype=str)
+        from xh_dae.estimation.result import MODEL_ERROR_KAPPA
+
         out[set_name] = {"classes": per, "targets": targets(per["all"], t),
-                         "interval_methods": {k: int(v) for k, v in methods[methods != ""].value_counts().items()}}
+                         "interval_methods": {k: int(v) for k, v in methods[methods != ""].value_counts().items()},
+                         "coverage_by_method": coverage_by_method(g, cfg, MODEL_ERROR_KAPPA)}
     return out
 
 
@@ -537,6 +580,16 @@ def write_markdown(path: Path, stats: dict, cfg: dict, df: pd.DataFrame, meta: d
                          f"{x['exit0_d_off']} | {_frac(x['m3_ok'], x['cases'])} | {_frac(x['EI_ok'], x['cases'])} | "
                          f"{x['median_wall_s']:.0f} / {x['max_wall_s']:.0f} | {x['median_simulations']:.0f} | "
                          f"{x['failed']} |")
+        cbm = st.get("coverage_by_method") or {}
+        if cbm:
+            lines += ["", (f"Coverage of d's 95 % interval by method ({set_name}; `sandwich`: the recorded interval without "
+                           "its model-error widening; `sandwich+model-error`: widened by the library's κ = "
+                           f"{cbm['kappa']:g} from each fit's χ², `xh_dae.estimation.result.model_error_factor`):"), "",
+                      "| method | coverage | median half-width / d |", "|---|---|---|"]
+            for name in ("sandwich", "sandwich+model-error"):
+                x = cbm[name]
+                lines.append(f"| {name} | {x['covered']}/{x['cases']} ({_pct(x['coverage'])}) | "
+                             f"{100 * x['median_half_width_rel']:.2f} % |")
         lines += ["", f"Targets ({set_name}):", ""]
         for tg in st["targets"]:
             lines.append(f"- {tg['target']}: {tg['value']} — {'met' if tg['met'] else 'MISSED'}")

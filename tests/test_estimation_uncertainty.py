@@ -80,3 +80,32 @@ def test_confirmations_count_distinct_starts_ending_in_one_minimum(default_param
     # a different minimum, or a clearly higher cost, does not confirm
     assert confirmations(pv, [(50.0, res(u_best), start_a), (50.0, res(other), start_b)]) == 1
     assert confirmations(pv, [(50.0, res(u_best), start_a), (52.0, res(near), start_b)]) == 1
+
+
+def test_model_error_factor_closed_form():
+    from xh_dae.estimation.result import model_error_factor
+
+    # F² = 1 + κ² dof (χ² − 1)/χ² (result module doc); no widening at χ² ≤ 1 or κ = 0
+    assert model_error_factor(0.95, 10_000, 0.03) == 1.0
+    assert model_error_factor(3.0, 10_000, 0.0) == 1.0
+    assert model_error_factor(3.0, 10_000, 0.03) == pytest.approx(np.sqrt(1 + 0.03**2 * 10_000 * 2 / 3), rel=1e-14)
+    # it does not shrink with the record's length: F tends to κ sqrt(dof (χ²−1)/χ²) ∝ sqrt(dof), and
+    # the standard errors it multiplies fall as 1/sqrt(dof), so their product stays put
+    f1, f4 = model_error_factor(2.0, 1_000_000, 0.03), model_error_factor(2.0, 4_000_000, 0.03)
+    assert f4 / f1 == pytest.approx(2.0, rel=0.01)
+
+
+def test_the_cauchy_schwarz_bound_holds_for_a_structured_model_error():
+    """The bound behind the widening: |Δβ_i| ≤ se⁰_i ‖δ‖ for least squares with unit noise and any
+    model error δ (linear algebra: Δβ = (XᵀX)⁻¹Xᵀδ, Cauchy–Schwarz on the row (XᵀX)⁻¹X ᵀe_i)."""
+    rng = np.random.default_rng(5)
+    t = np.linspace(0, 1, 2000)
+    X = np.column_stack([np.ones_like(t), t, np.sin(2 * np.pi * t)])
+    se0 = np.sqrt(np.diag(np.linalg.inv(X.T @ X)))
+    for _ in range(20):
+        # a smooth, revolution-like model error of random shape, partly inside the column space
+        delta = sum(rng.normal() * np.cos(2 * np.pi * k * t + rng.uniform(0, 6.3)) for k in range(1, 6))
+        dbeta = np.linalg.lstsq(X, delta, rcond=None)[0]
+        assert np.all(np.abs(dbeta) <= se0 * np.linalg.norm(delta) * (1 + 1e-12))
+        # ... and the fraction of it actually reached is small, which is why κ ≪ 1
+        assert np.max(np.abs(dbeta) / (se0 * np.linalg.norm(delta))) < 0.9

@@ -143,6 +143,10 @@ def build_parser():
                    help="95 %% intervals: sandwich (covariance robust to model error and correlated "
                         "residuals, default), linear (linearised covariance, white noise) or profile "
                         "(profile likelihood: re-fits along each parameter; see the docs)")
+    f.add_argument("--model-error", type=float, default=None, metavar="KAPPA",
+                   help="widen the sandwich/linear intervals of a fit with reduced chi^2 above 1 by the bias "
+                        "its excess misfit can cause: KAPPA times the Cauchy-Schwarz bound, added in "
+                        "quadrature (default: the value calibrated on the mismatch study; 0: off)")
     f.add_argument("--chi2-max", type=float, default=1.10, metavar="X",
                    help="a fit whose reduced chi^2 exceeds X does not explain the data to the noise level: "
                         "a model-adequacy warning (exit 0) when no neighbouring minimum along the rod-preload "
@@ -237,6 +241,7 @@ def _options(args):
     opts = OptimiserOptions(jacobian=args.jacobian, workers=None if args.batch else args.workers, loss=args.loss,
                             f_scale=args.f_scale, max_evaluations=args.max_evaluations, ci=args.ci,
                             chi2_max=args.chi2_max,
+                            **({} if args.model_error is None else {"model_error": args.model_error}),
                             init=InitOptions(enabled=not args.no_init, scan=_scan(args.scan)))
     opts.validate()
     return opts
@@ -264,7 +269,7 @@ def _configuration(args, params, names, bounds) -> dict:
         "jacobian": args.jacobian, "workers": args.workers, "max_evaluations": args.max_evaluations,
         "init": not args.no_init, "scan": list(_scan(args.scan)), "rod_modes": args.rod_modes,
         "rtol": args.rtol, "warmup": args.warmup, "compiled": not args.interpreted, "ci": args.ci,
-        "chi2_max": args.chi2_max,
+        "chi2_max": args.chi2_max, "model_error": args.model_error,
         "revolutions": args.revolutions, "start_revolution": args.start_revolution, "spread": args.spread,
         "block_revolutions": args.block_revolutions, "keyphasor": args.keyphasor,
         "keyphasor_angle_deg": args.keyphasor_angle, "pressure": args.pressure,

@@ -74,7 +74,10 @@ Intervals: ``ci = "sandwich"`` (default) reports 95 % intervals from the Newey�
 and the linearised one; ``ci = "linear"`` the linearised intervals; ``ci = "profile"`` the
 profile-likelihood intervals of the target parameters of a converged least-squares fit
 (:mod:`~xh_dae.estimation.profile`, ``profile`` its options), falling back to the linearised
-interval, with the reason in ``ci95_note``, where the profile cannot be trusted.
+interval, with the reason in ``ci95_note``, where the profile cannot be trusted. The sandwich
+and linearised intervals of a fit with reduced χ² above 1 are widened by the model error the
+excess misfit can cause (``model_error``, :func:`~xh_dae.estimation.result.model_error_factor`;
+``ci95_method`` then ends in ``"+model-error"`` and ``settings["model_error"]`` gives the factor).
 """
 
 from __future__ import annotations
@@ -93,8 +96,9 @@ from .initialise import Initialiser, InitOptions
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
 from . import valley
-from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, WEAK_HALF_WIDTH, Estimate, FitResult, covariance,
-                     derived_estimates, identifiability, sandwich_covariance, t_quantile)
+from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, MODEL_ERROR_KAPPA, WEAK_HALF_WIDTH, Estimate, FitResult,
+                     covariance, derived_estimates, identifiability, model_error_factor, sandwich_covariance,
+                     t_quantile)
 from .valley import WalkOptions
 
 log = logging.getLogger(__name__)
@@ -111,6 +115,8 @@ class OptimiserOptions:
     ``chi2_max`` is the largest reduced χ² of a fit that explains the data; ``ci``
     (``"sandwich"``, ``"linear"`` or ``"profile"``) how the 95 % intervals are computed
     (:mod:`~xh_dae.estimation.result`), ``hac_lag_deg`` the sandwich's window in crank angle,
+    ``model_error`` the κ of the model-error widening of the sandwich and linearised intervals
+    (:func:`~xh_dae.estimation.result.model_error_factor`; 0 turns it off),
     ``profile`` the :class:`~xh_dae.estimation.profile.ProfileOptions`.
     """
 
@@ -138,6 +144,7 @@ class OptimiserOptions:
     valley: WalkOptions = field(default_factory=WalkOptions)
     ci: str = "sandwich"
     hac_lag_deg: float = HAC_LAG_DEG
+    model_error: float = MODEL_ERROR_KAPPA
     profile: ProfileOptions = field(default_factory=ProfileOptions)
     init: InitOptions = field(default_factory=InitOptions)
     thorough: InitOptions | None = field(default_factory=InitOptions.thorough)
@@ -161,6 +168,8 @@ class OptimiserOptions:
             raise UsageError(f"unknown --ci {self.ci!r}", f"use one of {', '.join(CI_METHODS)}")
         if self.max_restarts < 0:
             raise UsageError(f"max_restarts {self.max_restarts} must be >= 0", "e.g. 2")
+        if not self.model_error >= 0:
+            raise UsageError(f"--model-error {self.model_error} must be >= 0", f"e.g. {MODEL_ERROR_KAPPA}, or 0 for no widening")
         if not self.hac_lag_deg >= 0:
             raise UsageError(f"hac_lag_deg {self.hac_lag_deg} must be >= 0", f"e.g. {HAC_LAG_DEG}")
         if not self.chi2_max > 0:
@@ -178,7 +187,7 @@ class OptimiserOptions:
                                              "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci",
                                              "continuation",
                                              "continuation_evaluations",
-                                             "hac_lag_deg")}
+                                             "hac_lag_deg", "model_error")}
         d["profile"] = dict(self.profile.__dict__)
         d["init"] = dict(self.init.__dict__)
         d["thorough"] = dict(self.thorough.__dict__) if self.thorough is not None else None
@@ -481,6 +490,11 @@ class Optimiser:
             scale = np.where(se_h > 0, np.maximum(se_h, se_lin) / np.where(se_h > 0, se_h, 1.0), 1.0)
             cov_u = cov_h * np.outer(scale, scale)
             interval_method = "sandwich"
+        chi2_fit = 2 * problem.full_cost(u) / max(n - p, 1)
+        widen = model_error_factor(chi2_fit, n - p, self.options.model_error) if self.options.ci != "profile" else 1.0
+        if widen > 1.0:  # the bias the excess misfit can cause (result module doc, "Model error")
+            cov_u = cov_u * widen ** 2
+            interval_method += "+model-error"
         se_u = np.sqrt(np.maximum(np.diag(cov_u), 0.0))
         d = np.sqrt(np.outer(np.diag(cov_u), np.diag(cov_u)))
         corr = np.where(d > 0, cov_u / np.where(d > 0, d, 1.0), 0.0)
@@ -572,7 +586,9 @@ class Optimiser:
                     "parameters": pvec.describe(), "channels": problem.channels,
                     "channel_sigma_prior_m_s2": problem.sigma,
                     "channel_sigma_posterior_m_s2": {c: problem.sigma[c] * math.sqrt(v)
-                                                     for c, v in zip(problem.channels, s2)}}
+                                                     for c, v in zip(problem.channels, s2)},
+                    "model_error": {"kappa": self.options.model_error, "factor": widen,
+                                    "chi2_reduced": chi2_fit, "dof": n - p, "interval_method": interval_method}}
         return FitResult(
             names=pvec.names, estimates=estimates, derived=derived, correlation=corr, covariance=cov_u,
             identifiability=ident, converged=converged, message=message, initial_cost=initial_cost,

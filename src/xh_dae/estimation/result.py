@@ -34,6 +34,26 @@ random contribution to the estimate, instead of as ``L`` independent noise sampl
 noise it reduces to the linearised covariance (up to its own sampling noise); with model error
 it widens the intervals by how strongly the residual is correlated where the parameters act.
 
+Model error (``"+model-error"`` in ``ci95_method``). No covariance of one record sees a bias
+that repeats every revolution (a wrong rod or contact model). Its size is bounded, though: a
+model error δ (in noise units) moves the scaled parameters by
+:math:`\Delta u = (J^\mathsf{T}J)^{-1}J^\mathsf{T}\delta`, so by Cauchy–Schwarz
+:math:`|\Delta u_i| \le \mathrm{se}^0_i\,\|\delta\|` with :math:`\mathrm{se}^0` the standard
+error at unit noise. The part of δ the fit cannot absorb is what raises the reduced χ² above 1,
+:math:`\|\delta_\perp\|^2 \approx (n-p)(\chi^2-1)`. A fraction κ
+(:data:`MODEL_ERROR_KAPPA`) of that bound is added in quadrature as a standard uncertainty;
+since the reported standard errors are at least :math:`\mathrm{se}^0\sqrt{\chi^2}`, this
+multiplies them by at most (:func:`model_error_factor`)
+
+.. math::
+
+    F = \sqrt{1 + \kappa^2 (n-p) \max(\chi^2 - 1, 0) / \chi^2},
+
+which does not shrink with the record's length (more samples of the same model error do not
+make it smaller). κ is calibrated on the study set of the mismatch study and checked on its
+hold-out set (reports/estimation/mismatch/); a fit that explains the data (χ² ≤ 1) is not
+widened.
+
 Profile-likelihood intervals (``ci="profile"``, ``xh-fit --ci profile``) replace the 95 %
 intervals of the physical parameters by the values where the re-fitted cost rises by the
 threshold (:mod:`~xh_dae.estimation.profile`); each estimate says which method gave its interval
@@ -68,6 +88,9 @@ RANK_TOL = 1e-8
 HAC_LAG_DEG = 10.0
 #: relative 95 % half-width above which a target parameter is reported as weakly identified
 WEAK_HALF_WIDTH = 0.10
+#: fraction of the Cauchy–Schwarz bound on the bias from the excess misfit, added as a standard
+#: uncertainty (module doc, "Model error"); calibrated on the mismatch study's study set
+MODEL_ERROR_KAPPA = 0.03
 _BOUND_TOL = 1e-6
 
 
@@ -318,7 +341,9 @@ class FitResult:
     def ci_method(self) -> str:
         """``"profile"`` if any interval is a profile interval, else the method of the intervals."""
         methods = {e.ci95_method for e in self.estimates.values()}
-        return "profile" if "profile" in methods else ("sandwich" if "sandwich" in methods else "linear")
+        if "profile" in methods:
+            return "profile"
+        return next((m for m in sorted(methods) if m.startswith("sandwich")), sorted(methods)[0] if methods else "linear")
 
     def to_dict(self) -> dict:
         names = self.names
@@ -396,6 +421,13 @@ class FitResult:
         for m in self.identifiability.get("messages", []):
             lines.append(f"    - {m}")
         return "\n".join(lines)
+
+
+def model_error_factor(chi2: float, dof: int, kappa: float = MODEL_ERROR_KAPPA) -> float:
+    """Factor on the standard errors for the model error that a reduced χ² above 1 reveals (module doc)."""
+    if not (kappa > 0 and chi2 > 1.0 and dof > 0):
+        return 1.0
+    return math.sqrt(1.0 + kappa * kappa * dof * (chi2 - 1.0) / chi2)
 
 
 def derived_estimates(pvec, estimates: dict) -> dict:
