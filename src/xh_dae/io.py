@@ -10,16 +10,17 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from .errors import UsageError
 
 
 def _json_default(o):
-    import numpy as np
-
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
@@ -37,10 +38,6 @@ def to_json(obj, indent: int | None = 2) -> str:
 
 
 def _nan_to_none(o):
-    import math
-
-    import numpy as np
-
     if isinstance(o, float | np.floating):
         return None if not math.isfinite(float(o)) else float(o)
     if isinstance(o, dict):

@@ -191,7 +191,7 @@ class PointRunner:
     def _connect(self, n_items: int):
         if self._client is not None:
             return self._client
-        from distributed import Client
+        from distributed import Client  # lazy: dask loads only when a cluster is used
 
         level = _dask_log_level()
         sched = self.scheduler
@@ -296,7 +296,7 @@ class PointRunner:
         return self._map_dask(fn, items, progress)
 
     def _map_dask(self, fn, items: Sequence, progress) -> list[PointResult]:
-        from distributed import as_completed
+        from distributed import as_completed  # lazy: dask loads only when a cluster is used
 
         client = self._connect(len(items))
         out: list[PointResult | None] = [None] * len(items)

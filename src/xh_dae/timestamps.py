@@ -16,9 +16,14 @@ its offset, e.g. ``+01:00``).
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
+import io
 import math
 import re
+from pathlib import Path
+
+import numpy as np
 
 #: the timestamp column of a record (ISO 8601, UTC)
 COLUMN = "timestamp [UTC]"
@@ -89,8 +94,6 @@ def file_stamp(seconds: float) -> str:
 def sample_timestamps(start: float, times) -> list[str]:
     """The :data:`COLUMN` values of a record starting at ``start`` (POSIX s) with sample times
     ``times`` [s] from its first sample, to the microsecond."""
-    import numpy as np
-
     base = to_datetime(start)
     us = np.rint(np.asarray(times, dtype=float) * 1e6).astype(np.int64)
     stamps = np.datetime64(base.replace(tzinfo=None), "us") + us.astype("timedelta64[us]")
@@ -113,10 +116,6 @@ def record_timestamp(source, column: str | None = None) -> str | None:
         The cell's text as written (parse it with :func:`parse_timestamp`); ``None`` when the
         header has no such column or there is no data row.
     """
-    import csv
-    import io
-    from pathlib import Path
-
     if isinstance(source, bytes | bytearray):
         head = bytes(source[:1 << 16])
     else:

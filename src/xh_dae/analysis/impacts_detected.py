@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, median_filter
 
 #: moving-median window of the baseline [deg of crank angle]
 BASELINE_DEG = 20.0
@@ -120,8 +121,6 @@ def detect_impacts(theta, a, time=None, revolution=None, channel: str = "", thre
     -------
     DetectedImpacts
     """
-    from scipy.ndimage import maximum_filter1d, median_filter
-
     theta, a = np.asarray(theta, dtype=float), np.asarray(a, dtype=float)
     n = a.size
     time = np.arange(n, dtype=float) if time is None else np.asarray(time, dtype=float)

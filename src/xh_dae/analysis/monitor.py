@@ -30,9 +30,14 @@ import pandas as pd
 
 from .. import columns as C
 from ..errors import DataError, UsageError
+from ..models.dynamic import DynamicModel
+from ..physics.forces import quasi_static_forces
 from ..physics.kinematics import crank_speed
+from ..physics.pressure_card import CRANK, HEAD, UNITS, PressureCard
+from ..physics.rodload import rod_load_reversal
 from . import segments as S
 from .impacts_detected import DetectedImpacts, detect_impacts, nearest_model_impacts
+from .jumps import jump_angles
 
 log = logging.getLogger(__name__)
 
@@ -142,8 +147,6 @@ def measured_pressures(path, n: int) -> dict[str, np.ndarray]:
     DataError
         A pressure column with an unknown unit or with non-numeric or non-finite values.
     """
-    from ..physics.pressure_card import CRANK, HEAD, UNITS
-
     header = pd.read_csv(path, nrows=0, comment=None).columns
     found = {}
     for col in header:
@@ -256,9 +259,6 @@ def model_events(params, rod_modes: int = 4, rtol: float = 1e-8) -> ModelEvents:
     The DAE runs :data:`DAE_CYCLES` revolutions from the quasi-static start and reports the last
     (:meth:`~xh_dae.models.dynamic.DynamicResult.summary`, as ``xh-sim --guide contact``).
     """
-    from ..models.dynamic import DynamicModel
-    from .jumps import jump_angles
-
     ja = jump_angles(params, with_sensitivity=False)
     res = DynamicModel(params, "contact", rod_modes, rtol=rtol).simulate(DAE_CYCLES, DAE_POINTS)
     s = res.summary()
@@ -300,10 +300,6 @@ def compute_monitor(dataset, params, *, fit=None, phase: float | None = None, li
     events
         Precomputed :class:`ModelEvents` (tests); default :func:`model_events`.
     """
-    from ..physics.forces import quasi_static_forces
-    from ..physics.pressure_card import PressureCard
-    from ..physics.rodload import rod_load_reversal
-
     omega = crank_speed(params)
     t_ref = None
     warnings = list(dataset.warnings)

@@ -63,6 +63,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 #: Huber's tuning constant (95 % efficiency at the normal distribution)
 HUBER_C = 1.345
@@ -182,8 +183,6 @@ class TrendFit:
 def between_scatter(residuals, sigma) -> float:
     """The between-record scatter s_b of step 2 of the module doc [m] (0 when the fits' own errors
     explain the residuals)."""
-    from scipy.optimize import brentq
-
     r = np.abs(np.asarray(residuals, dtype=float))
     s2 = np.asarray(sigma, dtype=float) ** 2
 
@@ -217,7 +216,7 @@ def fit_trend(times, values, sigma, *, robust: bool = True, max_iter: int = 200)
     ValueError
         Fewer than 3 points, non-finite values, a non-positive standard error, or all times equal.
     """
-    from ..estimation.result import t_quantile
+    from ..estimation.result import t_quantile  # lazy: keeps xh_dae.estimation out of xh-report start-up
 
     t = np.asarray(times, dtype=float)
     y = np.asarray(values, dtype=float)

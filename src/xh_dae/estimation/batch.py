@@ -44,6 +44,7 @@ Outputs in the batch's output directory (:func:`write_batch`):
 from __future__ import annotations
 
 import contextlib
+import copy
 import glob
 import hashlib
 import io
@@ -58,7 +59,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from .._version import __version__, version_string
+from ..errors import EXIT_NOT_CONVERGED, EXIT_OK, DataError, SolverError, XhError
+from ..io import save_figure, write_csv, write_json
+from ..parallel import PointRunner
+from ..physics.kinematics import crank_speed
+from ..plotting.fit import plot_fit, plot_fleet
+from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
+from . import fit
+from .dataset import load_dataset
 from .parameters import MODEL_NUISANCE
 
 log = logging.getLogger(__name__)
@@ -171,9 +182,6 @@ def _xh_log_level(level: int):
 def fit_summary(result, data, params, configuration: dict, data_file: str) -> dict:
     """What ``fit.json`` holds (single ``xh-fit`` runs and every file of a batch): the result,
     the exit code, the data file and its SHA-256, the resolved configuration and parameters."""
-    from .._version import __version__, version_string
-    from ..errors import EXIT_NOT_CONVERGED, EXIT_OK
-
     summary = result.to_dict()
     summary.update({
         "exit_code": EXIT_OK if result.ok else EXIT_NOT_CONVERGED,
@@ -219,11 +227,6 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
         ``png`` (``fit.png`` bytes, or ``None``). Errors of the data or the fit become the row's
         status and message; anything else propagates (recorded by the runner as ``failed``).
     """
-    from ..errors import DataError, SolverError, XhError
-    from ..physics.kinematics import crank_speed
-    from . import fit
-    from .dataset import load_dataset
-
     settings, item = task
     t0 = time.perf_counter()
     with _xh_log_level(settings.log_level), tempfile.TemporaryDirectory(prefix="xh_batch_") as tmp:
@@ -242,8 +245,6 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
                 log.warning("%s", str(w).replace(str(local), item.path))
             opts = settings.options
             if opts is not None and opts.workers:
-                import copy
-
                 opts = copy.copy(opts)
                 opts.workers = None
             result = fit(data, settings.params, settings.names, bounds=settings.bounds, bias=settings.bias,
@@ -267,8 +268,6 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
         summary["dataset"] = {**summary.get("dataset", {}), "file": item.path}
         png = None
         if settings.plots:
-            from ..plotting.fit import plot_fit
-
             buf = io.BytesIO()
             plot_fit(result).savefig(buf, format="png", dpi=120, bbox_inches="tight")
             png = buf.getvalue()
@@ -304,16 +303,12 @@ class BatchResult:
 
     @property
     def exit_code(self) -> int:
-        from ..errors import EXIT_NOT_CONVERGED, EXIT_OK
-
         return EXIT_OK if self.all_ok else EXIT_NOT_CONVERGED
 
 
 def run_batch(items: Sequence[FileItem], settings: BatchSettings, workers: int | None = None, scheduler=None,
               progress: Callable[[int, int], None] | None = None, pattern: str = "") -> BatchResult:
     """Fit every file of ``items`` (serially or on Dask, see :class:`~xh_dae.parallel.PointRunner`)."""
-    from ..parallel import PointRunner
-
     t0 = time.perf_counter()
     with PointRunner(workers=workers, scheduler=scheduler) as runner:
         results = runner.map(fit_file, [(settings, it) for it in items], progress=progress)
@@ -340,8 +335,6 @@ def _add_timestamps(items: Sequence[FileItem], rows: list, summaries: list) -> N
     """Each file's record time (its ``timestamp [UTC]`` column, first row; :mod:`xh_dae.timestamps`)
     as ``row["timestamp"]`` and ``fit.json["dataset"]["timestamp"]``, normalised to UTC; left out
     when the file has none or it is not ISO 8601 (logged), so fleets without timestamps are as before."""
-    from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
-
     for it, row, summary in zip(items, rows, summaries):
         text = record_timestamp(it.data) if it.data else None
         stamp = ""
@@ -358,8 +351,6 @@ def _add_timestamps(items: Sequence[FileItem], rows: list, summaries: list) -> N
 
 def fleet_table(rows: Sequence[dict]):
     """The ``fleet.csv`` table (module doc): one row per file, units in the headers."""
-    import pandas as pd
-
     names: list[tuple[str, str]] = []
     for r in rows:
         for k, e in r["estimates"].items():
@@ -392,9 +383,6 @@ def write_batch(batch: BatchResult, out: Path, extra: dict | None = None) -> dic
 
     Returns the ``fleet.json`` content.
     """
-    from ..io import save_figure, write_csv, write_json
-    from ..plotting.fit import plot_fleet
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for r, summary, png in zip(batch.rows, batch.summaries, batch.pngs):

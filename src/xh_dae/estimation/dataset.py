@@ -62,9 +62,11 @@ import numpy as np
 import pandas as pd
 
 from .. import columns as C
-from ..errors import DataError
+from ..errors import DataError, UsageError
 from ..physics.pressure_card import UNITS as PRESSURE_UNITS
+from ..physics.pressure_card import unit_in_name
 from .csv_table import check_rate, csv_reader, numeric_column, row_list, uniform_clock
+from .keyphasor import Keyphasor, mean_speed
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +105,6 @@ def channel_label(name: str) -> str:
             return label
     if text in (C.CRANK_ANGLE, C.name_of(C.CRANK_ANGLE)):
         return C.CRANK_ANGLE
-    from ..errors import UsageError
-
     raise UsageError(f"unknown model channel {name!r}",
                      "model channels are " + ", ".join(repr(k) for k in MODEL_CHANNELS)
                      + f" and {C.CRANK_ANGLE!r}")
@@ -112,8 +112,6 @@ def channel_label(name: str) -> str:
 
 def parse_channel_map(items) -> dict[str, str]:
     """``["a_y3=accY", ...]`` (``--channel MODEL=CSV``) -> ``{"a_y3 [m/s^2]": "accY"}``."""
-    from ..errors import UsageError
-
     out: dict[str, str] = {}
     for item in items or ():
         if "=" not in item:
@@ -278,8 +276,6 @@ class Dataset:
             If the requested revolutions are not all in the record (the message says how many
             there are).
         """
-        from ..errors import UsageError
-
         if start is None:
             start = 0
             if self.keyphasor is not None:
@@ -347,8 +343,6 @@ class Dataset:
         if self.window_info is not None:
             out["window"] = dict(self.window_info)
         if self.keyphasor is not None:
-            from .keyphasor import mean_speed
-
             out["keyphasor"] = self.keyphasor.to_dict(mean_speed(self.time, self.crank_angle))
         if self.pressures:
             out["pressure_columns"] = {k: self.columns.get(k) for k in self.pressures}
@@ -411,8 +405,6 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
         For every problem listed in the module doc (exit code 3).
     """
     if accel_units is not None and accel_units not in ("m/s^2", "g"):
-        from ..errors import UsageError
-
         raise UsageError(f"--accel-units {accel_units!r} is not supported", "use m/s^2 or g")
     mapping = {channel_label(k): v for k, v in (channels or {}).items()}
     if isinstance(source, pd.DataFrame):
@@ -530,8 +522,6 @@ def load_dataset(source, *, period: float | None = None, time_col: str = C.TIME,
     theta = np.unwrap(np.radians(ca)) if ca is not None else None
     kp = None
     if keyphasor is not None:
-        from .keyphasor import Keyphasor
-
         kp = Keyphasor.from_signal(t, aux.pop(C.KEYPHASOR), keyphasor_angle, keyphasor, name)
         theta = kp.crank_angle(t)
     pressures = {}
@@ -585,17 +575,16 @@ KEYPHASOR_SPEED_WARNING = 0.05
 
 def _pressure_units(name: str, columns: dict, units: str | None) -> dict:
     """The unit of every pressure column: its name's (``p_head [bar]``) or ``units``; they must agree."""
-    from ..errors import UsageError
-    from ..physics.pressure_card import UNITS, unit_in_name
-
-    if units is not None and units not in UNITS:
-        raise UsageError(f"--pressure-units {units!r} is not a pressure unit", "use one of: " + ", ".join(UNITS))
+    if units is not None and units not in PRESSURE_UNITS:
+        raise UsageError(f"--pressure-units {units!r} is not a pressure unit",
+                         "use one of: " + ", ".join(PRESSURE_UNITS))
     out = {}
     for label, col in columns.items():
         own = unit_in_name(col)
-        if own is not None and own not in UNITS:
+        if own is not None and own not in PRESSURE_UNITS:
             raise DataError(f"{name}: pressure column {col!r} has an unknown unit",
-                            f"name the unit as one of {', '.join(UNITS)} ('{col.split('[')[0].strip()} [bar]'), "
+                            f"name the unit as one of {', '.join(PRESSURE_UNITS)} "
+                            f"('{col.split('[')[0].strip()} [bar]'), "
                             "or give --pressure-units")
         if own and units and own != units:
             raise UsageError(f"--pressure-units {units} contradicts the column {col!r}",

@@ -65,7 +65,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, SolverError
+from ..errors import ParameterError, SolverError, UsageError
+from ..physics.rod import bending_stiffness, second_moment
 from .numerics import broyden_lm
 from .parameters import PHASE
 from .problem import Problem
@@ -141,8 +142,6 @@ class InitOptions:
                    valley=30, profile=True)
 
     def validate(self) -> None:
-        from ..errors import UsageError
-
         if self.points < 90:
             raise UsageError(f"initialisation points {self.points} < 90", "use e.g. 1440")
         if not self.widths_deg or any(w <= 0 for w in self.widths_deg):
@@ -331,8 +330,6 @@ class Initialiser:
 
     def _stiffness(self, values: dict) -> float:
         """E·I [N m²] at fitted ``values`` (fitted, or the parameter set's)."""
-        from ..physics.rod import bending_stiffness, second_moment
-
         if self.i_ei is None:
             return bending_stiffness(self.p.pvec.params)
         it = self._ei_item()
@@ -340,8 +337,6 @@ class Initialiser:
         return v if it.name == "rod_bending_stiffness" else v * second_moment(self.p.pvec.params)
 
     def _set_stiffness(self, u: np.ndarray, ei: float) -> None:
-        from ..physics.rod import second_moment
-
         it = self._ei_item()
         v = ei if it.name == "rod_bending_stiffness" else ei / second_moment(self.p.pvec.params)
         u[self.i_ei] = float(np.clip(it.to_u(float(np.clip(v, it.lower, it.upper))), 0.0, 1.0))

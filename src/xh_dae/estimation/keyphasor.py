@@ -37,8 +37,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from ..errors import DataError
+from ..physics.drive import SplineDrive
 
 #: hysteresis of the edge detector, a fraction of the signal's range either side of mid-range
 HYSTERESIS = 0.1
@@ -143,8 +145,6 @@ class Keyphasor:
 
     def spline(self):
         """θ(t) through the pulses: a not-a-knot cubic spline (a line for 2 pulses, a parabola for 3)."""
-        from scipy.interpolate import CubicSpline
-
         tp = self.pulse_times
         return CubicSpline(tp, self.angle + TWO_PI * np.arange(tp.size), bc_type="not-a-knot", extrapolate=True)
 
@@ -154,8 +154,6 @@ class Keyphasor:
 
     def drive(self, t_start: float, t_end: float):
         """The measured θ(t) over [t_start, t_end] as the DAE's drive (:class:`~xh_dae.physics.drive.SplineDrive`)."""
-        from ..physics.drive import SplineDrive
-
         return SplineDrive.from_spline(self.spline(), t_start, t_end)
 
     def to_dict(self, window_speed: float | None = None) -> dict:

@@ -20,7 +20,9 @@ import math
 
 from .. import columns as C
 from ..errors import DataError
+from ..physics.pressure_card import PressureCard
 from .dataset import Dataset
+from .keyphasor import mean_speed
 
 log = logging.getLogger(__name__)
 
@@ -36,8 +38,6 @@ def measured_parameters(window: Dataset, params):
     """
     out = params
     if window.keyphasor is not None:
-        from .keyphasor import mean_speed
-
         rpm = mean_speed(window.time, window.crank_angle) * 30 / math.pi
         log.info("model speed %.6g rpm: the mean of the window's keyphasor revolutions (parameter set: %.6g rpm)",
                  rpm, params["speed_rpm"])
@@ -53,8 +53,6 @@ def measured_parameters(window: Dataset, params):
         if not double and C.P_CRANK in window.pressures:
             raise DataError(f"{window.source}: --pressure-crank-end given, but the parameter set {params.name!r} "
                             "is single-acting", "leave out --pressure-crank-end, or --set double_acting=true")
-        from ..physics.pressure_card import PressureCard
-
         card = PressureCard.from_samples(window.crank_angle, window.pressures[C.P_HEAD],
                                          window.pressures.get(C.P_CRANK),
                                          label=f"{window.source}: the pressure columns")

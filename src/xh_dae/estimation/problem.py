@@ -59,8 +59,10 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.signal import butter, sosfiltfilt
 
-from ..errors import ParameterError, SolverError
+from ..errors import ParameterError, SolverError, UsageError
+from ..parallel import PointRunner
 from ..physics.kinematics import crank_speed
 from .dataset import Dataset
 from .numerics import forward_jacobian
@@ -145,8 +147,6 @@ class Problem:
                  sigma: dict | None = None, jacobian: str = "fd", fd_step: float = 1e-4,
                  workers: int | None = None):
         if jacobian not in JACOBIANS:
-            from ..errors import UsageError
-
             raise UsageError(f"unknown Jacobian method {jacobian!r}", f"use one of {', '.join(JACOBIANS)}")
         self.data = dataset
         self.pvec = pvec
@@ -179,8 +179,6 @@ class Problem:
     # ------------------------------------------------------------------ basics
     def set_lowpass(self, cutoff_hz: float | None) -> None:
         """Band-limit the residual to ``cutoff_hz`` (None: the full band; module doc); clears the cache."""
-        from scipy.signal import butter
-
         nyquist = 0.5 * self.data.sample_rate
         if cutoff_hz is not None and not 0 < cutoff_hz:
             raise ValueError(f"cutoff {cutoff_hz} Hz must be > 0")
@@ -193,8 +191,6 @@ class Problem:
         """The residual-shaped ``x`` (a vector or columns) through the residual's filter."""
         if self._sos is None:
             return x
-        from scipy.signal import sosfiltfilt
-
         n = self.data.n
         out = np.empty_like(x)
         for k in range(len(self.channels)):
@@ -383,8 +379,6 @@ class Problem:
 
     def _parallel_residuals(self, us) -> list[Evaluation]:
         """Residuals at several ``u`` on Dask workers (one simulation each)."""
-        from ..parallel import PointRunner
-
         if self._runner is None:
             self._runner = PointRunner(workers=self.workers)
         items = []

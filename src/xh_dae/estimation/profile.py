@@ -102,6 +102,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats
 
+from ..errors import UsageError
 from .numerics import broyden_lm, forward_jacobian
 
 log = logging.getLogger(__name__)
@@ -148,8 +149,6 @@ class ProfileOptions:
     rtol: float | None = 1e-10
 
     def validate(self) -> None:
-        from ..errors import UsageError
-
         if not 0.5 < self.level < 1:
             raise UsageError(f"profile level {self.level} must be in (0.5, 1)", "e.g. 0.95")
         if (not 0 < self.tol < 0.5 or self.max_points < 2 or self.inner_max_evaluations < 2

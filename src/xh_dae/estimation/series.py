@@ -29,6 +29,7 @@ input and the fix.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
@@ -36,9 +37,13 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
-from ..errors import DataError
+import pandas as pd
+
+from ..errors import DataError, UsageError
 from ..timestamps import COLUMN, COLUMNS, NAME_PATTERN, parse_timestamp, record_timestamp
+from .batch import status_of
 
 log = logging.getLogger(__name__)
 
@@ -82,18 +87,12 @@ def parse_source(text: str, option: str, kinds: Sequence[str]) -> Source:
     kind, sep, arg = str(text).partition(":")
     kind = kind.strip()
     if kind not in kinds:
-        from ..errors import UsageError
-
         raise UsageError(f"{option} {text!r}: unknown source {kind!r}", "use one of: " + ", ".join(
             f"{k}[:...]" if k in ("fleet", "column", "name") else k for k in kinds))
     arg = arg if sep else None
     if kind in ("none", "dir", "auto") and arg:
-        from ..errors import UsageError
-
         raise UsageError(f"{option} {text!r}: {kind} takes no argument", f"write {option} {kind}")
     if kind == "name" and arg is None and option == "--group-by":
-        from ..errors import UsageError
-
         raise UsageError(f"{option} name needs a regular expression",
                          "e.g. --group-by 'name:^(?P<group>[^_]+)_' (the part of the file name before '_')")
     pattern = None
@@ -126,10 +125,6 @@ def _point_from_fit_json(path: Path, input_dir: str, name: str = "subsidence") -
     if "estimates" not in doc or "data_file" not in doc:
         raise DataError(f"{path} is not an xh-fit result (no 'estimates' or 'data_file')",
                         "give fit.json files written by xh-fit, or xh-fit --batch output folders")
-    from types import SimpleNamespace
-
-    from .batch import status_of
-
     e = doc["estimates"].get(name)
     if e is None:
         raise DataError(f"{path}: the fit did not estimate {name}", f"fit {name} (xh-fit --fit {name},...)")
@@ -141,8 +136,6 @@ def _point_from_fit_json(path: Path, input_dir: str, name: str = "subsidence") -
 
 
 def _points_from_fleet(folder: Path, name: str = "subsidence") -> list[SeriesPoint]:
-    import pandas as pd
-
     path = folder / "fleet.csv"
     try:
         df = pd.read_csv(path, dtype=str, keep_default_na=False)
@@ -199,8 +192,6 @@ def read_points(inputs: Sequence[str | Path]) -> list[SeriesPoint]:
 def data_path(pt: SeriesPoint) -> Path:
     """The data file of ``pt`` as the fit read it: as named (from the current directory), else
     beside the input folder or inside it; its SHA-256 must be the one the fit recorded."""
-    import hashlib
-
     named = Path(pt.data_file)
     here = Path(pt.input_dir)
     tried = [named] if named.is_absolute() else [named, here.parent / named, here / named.name,

@@ -36,7 +36,9 @@ import casadi as ca
 import numpy as np
 
 from ..models.compressor_dae import compressor_dae, parameter_values, quasi_static_start, structure_of
+from ..models.tolerances import absolute_tolerances
 from ..physics.kinematics import crank_speed
+from ..solvers import SensitivityDAE
 from .dataset import MODEL_CHANNELS
 
 log = logging.getLogger(__name__)
@@ -161,8 +163,6 @@ class Simulator:
         self.rod_modes, self.guide = int(rod_modes), guide
         self.rtol = float(rtol)
         if isinstance(atol, str):
-            from ..models.tolerances import absolute_tolerances
-
             self.atol = absolute_tolerances(params, self.dae, self.rtol)
             self.atol_label = "scaled"
         else:
@@ -285,8 +285,6 @@ class Simulator:
 
     def sensitivity_dae(self, wrt: tuple[str, ...]):
         """The :class:`~xh_dae.solvers.SensitivityDAE` for model parameters ``wrt`` (cached)."""
-        from ..solvers import SensitivityDAE
-
         if wrt not in self._sens:
             self._sens[wrt] = SensitivityDAE(self.dae, list(wrt))
         return self._sens[wrt]

@@ -43,8 +43,10 @@ from scipy.optimize import least_squares
 from ..errors import ParameterError, SolverError, UsageError
 from ..physics.kinematics import crank_speed
 from .dataset import Dataset
-from .parameters import BIAS_PREFIX, GAIN_PREFIX, MODEL_NUISANCE, PHASE, ParameterVector
+from .optimiser import OptimiserOptions
+from .parameters import BIAS_PREFIX, GAIN_PREFIX, MODEL_NUISANCE, PHASE, ParameterVector, parse_fit_names
 from .problem import Problem
+from .result import LOSS_WEIGHTS
 from .simulate import Simulator
 
 log = logging.getLogger(__name__)
@@ -180,10 +182,6 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
         speed changes would enter the spread (std 51 × the standard error on
         ``data/samples/monitor_keyphasor.csv``, a ±2 % swing).
     """
-    from .optimiser import OptimiserOptions
-    from .parameters import parse_fit_names
-    from .result import LOSS_WEIGHTS
-
     if record.keyphasor is not None:
         raise UsageError("the block spread of a keyphasor record: the block re-fits fold the record at constant "
                          "speed, which the measured speed changes would bias",

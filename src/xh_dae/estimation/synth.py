@@ -44,8 +44,11 @@ import numpy as np
 import pandas as pd
 
 from .. import columns as C
+from ..errors import UsageError
+from ..physics.drive import DEFAULT_PERIOD_REVOLUTIONS, SpeedProfile
 from ..physics.kinematics import crank_speed
 from ..physics.rod import bending_stiffness
+from ..timestamps import COLUMN, format_timestamp, sample_timestamps
 from .dataset import MODEL_CHANNELS, channel_label
 from .simulate import Simulator
 
@@ -104,12 +107,8 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         True parameter values, phase, bias, noise levels and the settings (``*.truth.json``).
     """
     if not noise >= 0:
-        from ..errors import UsageError
-
         raise UsageError(f"--noise {noise} must be >= 0", "give a fraction of the RMS, e.g. 0.05")
     if not rate > 0 or not cycles > 0:
-        from ..errors import UsageError
-
         raise UsageError("--rate and --cycles must be positive", "e.g. --rate 10000 --cycles 2")
     labels = [channel_label(c) for c in channels]
     labels = [lb for lb in labels if lb in MODEL_CHANNELS]
@@ -121,8 +120,6 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
     shift = np.mod(phase, 2 * math.pi) / omega
     drive = None
     if speed_variation:
-        from ..physics.drive import DEFAULT_PERIOD_REVOLUTIONS, SpeedProfile
-
         drive = SpeedProfile(float(speed_variation), float(speed_period or DEFAULT_PERIOD_REVOLUTIONS))
     sim = Simulator(params, rod_modes=rod_modes, rtol=rtol, warmup=warmup, compiled=compiled, drive=drive)
     double = bool(params["double_acting"])
@@ -155,8 +152,6 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         if double:
             cols[C.P_CRANK] = res.outputs["p_ce"]
     if start_time is not None:
-        from ..timestamps import COLUMN, sample_timestamps
-
         cols[COLUMN] = sample_timestamps(start_time, t)
     table = pd.DataFrame(cols)
     values = {k: params[k] for k in ("subsidence", "reciprocating_mass", "crosshead_mass",
@@ -183,8 +178,6 @@ def synthesize(params, *, noise: float = 0.05, seed: int = 0, rate: float = 10_0
         "parameter_set": params.to_dict(),
     }
     if start_time is not None:
-        from ..timestamps import format_timestamp
-
         truth["timestamp"] = format_timestamp(start_time, 6)
     return table, truth
 
@@ -204,7 +197,5 @@ def keyphasor_signal(theta, angle: float) -> np.ndarray:
 
 def _pulse_times(sim, params, angle: float, t0: float, t1: float) -> np.ndarray:
     """DAE times in [t0, t1] at which the drive's θ crosses ``angle`` + 2πk."""
-    from ..physics.drive import SpeedProfile
-
     drive = sim.drive if sim.drive is not None else SpeedProfile(0.0)  # F = 0: θ = ω t
     return drive.crossing_times(angle, t0, t1, crank_speed(params))

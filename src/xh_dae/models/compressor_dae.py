@@ -55,11 +55,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..errors import UsageError
 from ..parameters import SPECS
 from ..physics import contact as contact_law
+from ..physics.forces import quasi_static_forces
 from ..physics.gas import cylinder_pressures, gas_force
-from ..physics.kinematics import crank_speed, dead_centres
-from ..physics.rod import bending_stiffness, rod_length
+from ..physics.kinematics import conrod_rates, crank_speed, crosshead_kinematics, dead_centres
+from ..physics.rod import bending_stiffness, rod_length, rod_length_at_tdc
 from ..physics.rod_modal import (BETA_L_CLAMPED_PINNED, mass_per_length, ritz_basis,
                                  tip_held_eigenvalues)
 from ..solvers import Mechanism, MechanismDAE
@@ -101,10 +103,8 @@ def structure_of(params, guide: str = "contact", rod_modes: int = 4, energy: boo
     profile with zero swing is constant speed too (the default model and its compiled code).
     """
     if guide not in GUIDES:
-        from ..errors import UsageError
         raise UsageError(f"unknown guide model {guide!r}", f"use one of: {', '.join(GUIDES)}")
     if int(rod_modes) < 0 or int(rod_modes) > 12:
-        from ..errors import UsageError
         raise UsageError(f"--rod-modes {rod_modes} is out of range", "use 0 (static rod) to 12")
     return Structure(guide, int(rod_modes), bool(energy),
                      tuple((k, params[k]) for k in STRUCTURAL), params.get("pressure_card"),
@@ -230,8 +230,6 @@ def _first_mode_symbolic(p, n_rod: int):
     λ_N is the basis's dimensionless first tip-held eigenvalue (→ (βL)² = 15.418 as N grows);
     for N = 1 (no interior function) the clamped–pinned closed form (βL)² is used.
     """
-    from ..physics.rod import rod_length_at_tdc
-
     lam = tip_held_eigenvalues(n_rod)[0] if n_rod >= 2 else BETA_L_CLAMPED_PINNED ** 2
     length0 = rod_length_at_tdc(p)
     return lam / length0 ** 2 * ca.sqrt(bending_stiffness(p) / mass_per_length(p))
@@ -275,9 +273,6 @@ def quasi_static_start(params, structure: Structure, theta0: float = 0.0) -> Ini
     (interior coordinates zero: the static tip-load shape decouples), all velocities from the
     exact kinematics with the crosshead moving along the guide.
     """
-    from ..physics.forces import quasi_static_forces
-    from ..physics.kinematics import conrod_rates, crosshead_kinematics
-
     p = params
     th = np.array([theta0])
     k = crosshead_kinematics(th, p)

@@ -17,15 +17,18 @@ A parameter-set TOML file holds flat ``key = value`` lines with the keys of
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import tomllib
 from collections.abc import Iterator, Mapping
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
-from ..errors import ParameterError, UsageError
+from ..errors import DataError, ParameterError, UsageError
+from ..physics.pressure_card import PressureCard
 from .schema import SPECS, spec
 from .validation import check_consistency, check_types
 
@@ -217,11 +220,6 @@ def load_parameter_set(source: str | Path = "default", overrides: Mapping | None
 
 def _card_from_toml(doc, toml_path: Path):
     """The :class:`~xh_dae.physics.pressure_card.PressureCard` of a ``[pressure_card]`` table (module doc)."""
-    import hashlib
-
-    from ..errors import DataError
-    from ..physics.pressure_card import PressureCard
-
     if isinstance(doc, str):
         doc = {"path": doc}
     if not isinstance(doc, dict):
@@ -320,8 +318,6 @@ def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
             if card_path is not None and card.source:
                 lines.append(f"# copied from {card.source}")
         else:
-            import numpy as np
-
             arr = lambda a: "[" + ", ".join(repr(float(x)) for x in a) + "]"  # noqa: E731
             lines += [f"crank_angle_deg = {arr(np.degrees(card.theta))}", f"p_head_Pa = {arr(card.p_head)}"]
             if card.double_acting:

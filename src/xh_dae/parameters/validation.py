@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 
 from ..errors import ParameterError
-from .schema import SPECS
+from ..physics.pressure_card import PressureCard
+from .schema import SPECS, spec
 
 
 def check_types(values: dict) -> dict:
@@ -18,7 +19,6 @@ def check_types(values: dict) -> dict:
     for k, v in values.items():
         s = SPECS.get(k)
         if s is None:
-            from .schema import spec
             spec(k)  # raises with suggestions
         if v is None:
             if not s.optional:
@@ -31,8 +31,6 @@ def check_types(values: dict) -> dict:
                                      f"write {k} = true or {k} = false")
             out[k] = v
         elif s.kind == "card":
-            from ..physics.pressure_card import PressureCard
-
             if not isinstance(v, PressureCard):
                 raise ParameterError(f"parameter {k!r} must be a pressure card, got {v!r}",
                                      "give the card with --pressure-card FILE.csv or a [pressure_card] table")

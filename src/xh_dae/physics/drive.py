@@ -22,12 +22,14 @@ crosses a given angle + 2πk) use the same expression.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..backend import ops
+from ..errors import UsageError
 
 #: mean revolutions per period of the speed swing (``xh-synth --speed-period``)
 DEFAULT_PERIOD_REVOLUTIONS = 6.0
@@ -49,8 +51,6 @@ class SpeedProfile:
     period_revolutions: float = DEFAULT_PERIOD_REVOLUTIONS
 
     def __post_init__(self):
-        from ..errors import UsageError
-
         if not 0 <= self.fraction < 0.5:
             raise UsageError(f"--speed-variation {self.fraction} must be in [0, 0.5)",
                              "give the speed swing as a fraction, e.g. 0.02 for +-2 %")
@@ -148,8 +148,6 @@ class SplineDrive:
     @property
     def name(self) -> str:
         """Identity of the spline's values (model names and cache keys)."""
-        import hashlib
-
         h = hashlib.sha256(np.asarray(self.breakpoints + self.cubic + self.jumps, dtype="<f8").tobytes())
         return f"kp{h.hexdigest()[:12]}"
 

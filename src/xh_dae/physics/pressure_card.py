@@ -47,6 +47,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import pandas as pd
 
 from ..backend import is_symbolic
 from ..errors import DataError, UsageError
@@ -221,8 +222,6 @@ class PressureCard:
         UsageError
             An unknown unit, or ``units`` contradicting the headers.
         """
-        import pandas as pd
-
         path = Path(path)
         if units is not None and _unit_name(units) is None:
             raise UsageError(f"--pressure-units {units!r} is not a pressure unit",
@@ -378,8 +377,6 @@ class PressureCard:
 
     def to_frame(self):
         """The card as a table in SI pressures: ``crank angle [deg]``, ``p_head [Pa]`` (, ``p_crank [Pa]``)."""
-        import pandas as pd
-
         cols = {ANGLE_COLUMN: np.degrees(self.theta), f"{HEAD} [Pa]": self.p_head}
         if self.double_acting:
             cols[f"{CRANK} [Pa]"] = self.p_crank
@@ -428,8 +425,6 @@ class PressureCard:
 
 def write_card(path, angle_deg, p_head, p_crank=None, units: str = "Pa", comment: str | None = None) -> None:
     """Write a card CSV (``crank angle [deg]``, ``p_head [units]`` (, ``p_crank [units]``)) atomically."""
-    import pandas as pd
-
     unit = _unit_name(units)
     if unit is None:
         raise UsageError(f"unknown pressure unit {units!r}", "use one of: " + ", ".join(UNITS))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .style import crank_angle_axis, new_figure
@@ -111,8 +113,6 @@ def plot_fleet(rows, name: str = "subsidence", scale: float = 1e3, unit: str = "
         in orange (squares), files without an estimate as red crosses on the bottom axis, with
         their status.
     """
-    from pathlib import Path
-
     n = len(rows)
     fig, axes = new_figure(1, 1, figsize=(max(6.0, min(0.35 * n + 3.0, 18.0)), 4.6))
     ax = axes[0, 0]

@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .. import columns as C
@@ -64,7 +66,7 @@ def _revolutions(ax, x, rows) -> None:
     """The revolutions as thin grey lines in one collection: all of them up to :data:`MAX_OVERLAY`, else that
     many evenly spread, over a band from the smallest to the largest value of all (rendering hundreds of
     translucent lines takes minutes and shows no more)."""
-    from matplotlib.collections import LineCollection
+    from matplotlib.collections import LineCollection  # lazy: matplotlib only when drawing
 
     if rows.shape[0] > MAX_OVERLAY:
         ax.fill_between(x, rows.min(axis=0), rows.max(axis=0), color="0.8", lw=0)
@@ -93,7 +95,7 @@ def _channel_panel(ax, data, label, lo=0.0, hi=360.0) -> None:
 
 
 def _legend_handles():
-    from matplotlib.lines import Line2D
+    from matplotlib.lines import Line2D  # lazy: matplotlib only when drawing
 
     return [Line2D([], [], color="0.55", lw=0.8, label="each revolution"),
             Line2D([], [], color="k", lw=1.0, label="mean"),
@@ -141,8 +143,6 @@ def plot_overview(data):
     crank_angle_axis(axr)
     axr.set_xticks(range(0, 361, 30))
     fig.legend(handles=_legend_handles(), fontsize=10, loc="outside upper center", ncol=7)
-    from pathlib import Path
-
     axes[0].set_title(f"{Path(data.source).name}: {data.angles.revolutions} revolutions; crank angle from "
                       f"{data.angles.source}", fontsize=10, loc="left")
     return fig
@@ -213,7 +213,7 @@ def _zoom_curves(ax, data, label, lo, hi, offset) -> None:
 
 def plot_segments(data):
     """Peak |a| and RMS per segment (all revolutions), limits and exceedances; a map per revolution."""
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import MaxNLocator  # lazy: matplotlib only when drawing
 
     labels = list(data.channels)
     t = data.segments

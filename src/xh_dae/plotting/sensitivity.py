@@ -80,7 +80,7 @@ def plot_branches(values, branches, events, counts, param: str, unit: str, title
         fig, axes = new_figure(1, 1, figsize=(7.2, 4.4))
         ax = axes[0, 0]
     else:
-        from matplotlib.figure import Figure
+        from matplotlib.figure import Figure  # lazy: matplotlib only when drawing
 
         fig = Figure(figsize=(7.2, 6.0), layout="constrained")
         ax, cx = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
@@ -239,7 +239,7 @@ def plot_map_counts(values, values2, counts, param, unit, param2, unit2, title: 
     """Heatmap of the number of jumps per revolution over a 2-D sweep (``counts[i2, i1]``)."""
     s1, _ = display_unit(unit)
     s2, _ = display_unit(unit2)
-    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.colors import BoundaryNorm, ListedColormap  # lazy: matplotlib only when drawing
 
     fig, axes = new_figure(1, 1, figsize=(7.2, 5.0))
     ax = axes[0, 0]
@@ -247,7 +247,7 @@ def plot_map_counts(values, values2, counts, param, unit, param2, unit2, title: 
     finite = cnt[np.isfinite(cnt)]
     top = int(finite.max()) if finite.size else 1
     levels = np.arange(-0.5, top + 1.5, 1.0)
-    from matplotlib import colormaps
+    from matplotlib import colormaps  # lazy: matplotlib only when drawing
 
     cmap = ListedColormap(colormaps["viridis"](np.linspace(0.05, 0.95, levels.size - 1)))
     m = ax.pcolormesh(_edges(values) * s1, _edges(values2) * s2, cnt, cmap=cmap,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 def new_figure(nrows: int = 1, ncols: int = 1, figsize=(7.0, 4.0), sharex: bool = False):
     """A Matplotlib ``Figure`` with a grid of axes, created without pyplot (no display)."""
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib only when drawing
 
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..timestamps import format_date, to_datetime
 from .style import new_figure
 
 #: colours of the levels
@@ -13,9 +14,7 @@ LEVEL_COLORS = {"alarm": "tab:orange", "danger": "tab:red"}
 
 
 def _dates(seconds):
-    from matplotlib import dates as mdates
-
-    from ..timestamps import to_datetime
+    from matplotlib import dates as mdates  # lazy: matplotlib only when drawing
 
     return mdates.date2num([to_datetime(s) for s in np.atleast_1d(seconds)])
 
@@ -44,7 +43,7 @@ def plot_trend(series, levels: dict, scale: float = 1e3, unit: str = "mm", title
         the end of the horizon; each level is a dashed line, a forecast crossing a marker on it
         with its 95 % interval as a bar.
     """
-    from matplotlib import dates as mdates
+    from matplotlib import dates as mdates  # lazy: matplotlib only when drawing
 
     n = max(len(series), 1)
     fig, axes = new_figure(n, 1, figsize=(9.5, 3.9 * n + 0.6), sharex=True)
@@ -129,6 +128,4 @@ def plot_trend(series, levels: dict, scale: float = 1e3, unit: str = "mm", title
 
 
 def _date(seconds: float) -> str:
-    from ..timestamps import format_date
-
     return format_date(seconds)

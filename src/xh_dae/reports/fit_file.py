@@ -22,7 +22,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import DataError
+from ..errors import DataError, ParameterError
+from ..estimation.parameters import DERIVED
+from ..parameters import ParameterSet
+from ..physics.pressure_card import PressureCard
 
 
 @dataclass
@@ -67,8 +70,6 @@ def _card(values: dict, path: Path, card):
         return card
     if card is not None:
         return card
-    from ..physics.pressure_card import PressureCard
-
     src = info.get("source")
     if not src or not Path(src).is_file():
         raise DataError(f"{path}: the fit used the pressure card {src!r}, which is not found",
@@ -98,10 +99,6 @@ def load_fit_file(path, overrides=None, card=None) -> FitFile:
         Missing file, not JSON, no ``estimates``/``parameters``, or estimates that make an invalid
         parameter set (exit code 3).
     """
-    from ..errors import ParameterError
-    from ..estimation.parameters import DERIVED
-    from ..parameters import ParameterSet
-
     path = Path(path)
     hint = "give the fit.json an xh-fit run wrote (its output folder holds it)"
     if not path.is_file():

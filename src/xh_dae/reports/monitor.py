@@ -21,11 +21,17 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .. import columns as C
+from .._version import __version__
+from ..io import write_csv
+from ..parameters import to_toml
+from ..plotting.monitor import plot_impact_zooms, plot_overview, plot_segments
+from .html import DEFAULT_CSS, HtmlReport
 from .paper import PaperReport
 
 log = logging.getLogger(__name__)
@@ -42,10 +48,6 @@ class MonitorReport(PaperReport):
 
     def write(self, out_dir) -> dict:
         """Write the CSV tables, then the paper report's files (PNGs, params.toml, summary.json, index.html)."""
-        from pathlib import Path
-
-        from ..io import write_csv
-
         for name, df in self.tables.items():
             write_csv(Path(out_dir) / name, df)
         return super().write(out_dir)
@@ -144,14 +146,7 @@ def build_monitor_report(data, dpi: float = 150, command: str | None = None) -> 
     command
         The command line, recorded on the page and in the summary.
     """
-    from .. import __version__
-    from ..parameters import to_toml
-    from ..plotting.monitor import plot_impact_zooms, plot_overview, plot_segments
-    from .html import DEFAULT_CSS, HtmlReport
-
     command = command or "xh-report monitor"
-    from pathlib import Path
-
     rep = HtmlReport(f"Monitoring view: {Path(data.source).name}",
                      subtitle=f"xh-dae {__version__} · crosshead acceleration against crank angle · "
                               f"{data.angles.revolutions} revolutions", css=DEFAULT_CSS + WIDE_CSS_EXTRA, dpi=dpi)

@@ -20,14 +20,22 @@ then exits 1 (for scripts and cron).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from .._version import __version__
 from ..analysis.trend import Forecast, TrendFit, fit_trend, forecast, sigma_from_ci95
+from ..io import atomic_path, to_json, write_csv, write_json
+from ..plotting.trend import plot_trend
+from ..timestamps import format_date, format_timestamp
+from .html import HtmlReport, figure_to_png
 
 log = logging.getLogger(__name__)
 
@@ -112,8 +120,6 @@ def compute_trend(points: Sequence, levels: dict, level_sources: dict, horizon: 
 
 # ============================================================================ texts
 def _date(t: float) -> str:
-    from ..timestamps import format_date
-
     return format_date(t)
 
 
@@ -150,10 +156,6 @@ def forecast_text(f: Forecast, latest_value: float) -> tuple[str, str]:
 # ============================================================================ tables
 def points_table(data: TrendData):
     """The ``trend.csv`` table (module doc)."""
-    import pandas as pd
-
-    from ..timestamps import format_timestamp
-
     recs = []
     for s in data.series:
         k = 0
@@ -181,8 +183,6 @@ def points_table(data: TrendData):
 
 def forecast_rows(data: TrendData) -> list[dict]:
     """One row per series and level (``forecast.csv``, ``summary.json["forecasts"]``)."""
-    from ..timestamps import format_timestamp
-
     rows = []
     for s in data.series:
         last = s.latest
@@ -206,8 +206,6 @@ def forecast_rows(data: TrendData) -> list[dict]:
 
 
 def _forecast_table(rows: list[dict]):
-    import pandas as pd
-
     return pd.DataFrame([{
         "series": r["series"], "level": r["level"], "level [m]": r["level_m"], "status": r["status"],
         "crossing [UTC]": r["crossing"], "crossing ci95 lo [UTC]": r["crossing_lo"],
@@ -234,13 +232,6 @@ class TrendReport:
     def write(self, out_dir, protect=()) -> dict:
         """Write the PNG, CSVs, ``summary.json`` and, last, ``index.html`` (all atomic); every file
         is read back (the CSVs by pandas, the JSON by ``json``) before the page is written."""
-        import json
-        from pathlib import Path
-
-        import pandas as pd
-
-        from ..io import atomic_path, write_csv, write_json
-
         out = Path(out_dir)
         protect = tuple(Path(p) for p in protect)
         for name, png in self.images.items():
@@ -267,12 +258,6 @@ def _mm(v: float) -> str:
 
 def build_trend_report(data: TrendData, dpi: float = 120, command: str | None = None) -> TrendReport:
     """Draw the figure and assemble page, tables and summary in memory (nothing is written)."""
-    from .. import __version__
-    from ..io import to_json
-    from ..plotting.trend import plot_trend
-    from ..timestamps import format_timestamp
-    from .html import HtmlReport, figure_to_png
-
     command = command or "xh-report trend"
     n_fits = sum(len(s.points) for s in data.series)
     n_used = sum(int(s.used.sum()) for s in data.series)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from ..errors import ParameterError
 
@@ -101,8 +102,6 @@ class MechanismSolution:
         Columns: ``t``, then per coordinate ``c``: ``c``, ``d(c)/dt``, ``d2(c)/dt2``; per
         constraint ``k``: ``lambda(k)``; the extra states; the outputs.
         """
-        import pandas as pd
-
         cols = {"t": self.t}
         for i, c in enumerate(self.coordinate_names):
             cols[c] = self.q[:, i]
