@@ -45,7 +45,7 @@ def test_mismatched_restitution_is_absorbed_by_the_contact_nuisance(record):
     d = result.estimates["subsidence"]
     assert abs(d.value - D_TRUE) <= 0.10 * D_TRUE
     assert d.ci95[0] <= D_TRUE <= d.ci95[1]
-    assert d.ci95_method == "sandwich"
+    assert d.ci95_method.startswith("sandwich")  # "+model-error" when the reduced chi^2 is above 1
     assert result.ok
     assert result.estimates["restitution"].value == pytest.approx(0.7, abs=0.1)
 

@@ -5,7 +5,7 @@ References:
 * the least-squares mean of ``n`` samples has variance σ²/n for white noise (closed form);
 * for a stationary AR(1) sequence with lag-one coefficient ρ the variance of the mean is
   σ²/n · (1 + ρ)/(1 − ρ) to O(1/n²) (the sum of its autocorrelations ρ^|l|, closed form);
-* :func:`~xh_dae.estimation.optimiser.confirmations` on made-up fits: its thresholds are the
+* :func:`~xh_dae.estimation.confirm.confirmations` on made-up fits: its thresholds are the
   module constants.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from xh_dae.estimation import ParameterVector
-from xh_dae.estimation.optimiser import DISTINCT_START_U, SAME_MINIMUM_X, confirmations
+from xh_dae.estimation.confirm import DISTINCT_START_U, SAME_MINIMUM_X, confirmations
 from xh_dae.estimation.result import sandwich_covariance
 
 

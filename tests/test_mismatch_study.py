@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import sys
 import tomllib
 from pathlib import Path
@@ -217,3 +218,25 @@ def test_report_only_rebuilds_the_report(ms, tmp_path):
     assert summary["statistics"]["holdout"]["classes"]["all"]["cases"] == 1
     for name in ("d_estimates.png", "d_error_by_class.png", "wall_time.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_coverage_by_method_against_hand_computation(ms, cfg):
+    # two fits with d's half-width 1 µm: one explains the data (χ² 0.98, no widening) and misses by
+    # 1.5 half-widths; one at χ² 3 with 10 000 degrees of freedom misses by 2 half-widths, and at
+    # κ = 0.03 its interval widens by F = sqrt(1 + 0.03² · 10 000 · 2/3) = sqrt(7) = 2.65 (closed form
+    # of result.model_error_factor) and covers
+    df = pd.DataFrame({"d_true [m]": [3e-4, 3e-4], "d_est [m]": [3e-4 + 1.5e-6, 3e-4 + 2e-6],
+                       "d_ci_lo [m]": [3e-4 + 0.5e-6, 3e-4 + 1e-6], "d_ci_hi [m]": [3e-4 + 2.5e-6, 3e-4 + 3e-6],
+                       "chi2_reduced": [0.98, 3.0], "dof": [10_000, 10_000], "model_error_factor": [1.0, 1.0]})
+    cbm = ms.coverage_by_method(df, cfg, 0.03)
+    assert cbm["sandwich"]["covered"] == 0 and cbm["sandwich+model-error"]["covered"] == 1
+    assert cbm["sandwich"]["median_half_width_rel"] == pytest.approx(1e-6 / 3e-4)
+    assert cbm["sandwich+model-error"]["median_half_width_rel"] == pytest.approx((1 + math.sqrt(7)) / 2 * 1e-6 / 3e-4)
+    # an interval recorded with its widening is first divided by it
+    df2 = df.assign(**{"d_ci_lo [m]": [3e-4 + 0.5e-6, 3e-4 + 2e-6 - math.sqrt(7) * 1e-6],
+                       "d_ci_hi [m]": [3e-4 + 2.5e-6, 3e-4 + 2e-6 + math.sqrt(7) * 1e-6],
+                       "model_error_factor": [1.0, math.sqrt(7)]})
+    again = ms.coverage_by_method(df2, cfg, 0.03)
+    for name in ("sandwich", "sandwich+model-error"):
+        assert again[name]["covered"] == cbm[name]["covered"]
+        assert again[name]["median_half_width_rel"] == pytest.approx(cbm[name]["median_half_width_rel"], rel=1e-9)

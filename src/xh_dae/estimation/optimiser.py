@@ -52,10 +52,8 @@ points, moving on while they end lower), and the best minimum of a pass is confi
 of its neighbours ends lower; the thorough pass is then skipped, since more starts cannot lower a
 misfit that is model error. Both starts of the fast pass are fitted and walked: a start from a
 wrong mass region ends in a minimum that holds along its valley (study case 12 of the mismatch
-study: χ² 4.8 with m3 +5 % and d +24 %). (Two starts of one initialisation that end in
-the same point do not confirm it: they come from the same smoothed-signal minimum and share its
-wrong basin, as 18 of the recovery study's 60 fits did; that rule is kept only where the walk
-does not apply, d or E·I not fitted.) An unconfirmed fit above ``chi2_max`` may sit in a wrong
+study: χ² 4.8 with m3 +5 % and d +24 %). The rule and its fallback where there is no valley
+to walk: :mod:`~xh_dae.estimation.confirm`. An unconfirmed fit above ``chi2_max`` may sit in a wrong
 basin and is *not converged* (exit 1).
 
 Continuation: every start is first fitted on the residual band-limited to ``continuation``
@@ -95,7 +93,7 @@ from .adequacy import model_adequacy
 from .initialise import Initialiser, InitOptions
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
-from . import valley
+from . import confirm, valley
 from .result import (CORRELATION_LIMIT, HAC_LAG_DEG, MODEL_ERROR_KAPPA, WEAK_HALF_WIDTH, Estimate, FitResult,
                      covariance, derived_estimates, identifiability, model_error_factor, sandwich_covariance,
                      t_quantile)
@@ -195,45 +193,9 @@ class OptimiserOptions:
         return d
 
 
-#: two fits end in the same minimum when their reduced χ² agree to this fraction ...
-SAME_MINIMUM_CHI2 = 2e-3
-#: ... and every target parameter to this fraction of its value (or of its bounds' width near 0)
-SAME_MINIMUM_X = 0.01
-#: starts closer than this in every target's u did not test the minimum independently
-DISTINCT_START_U = 1e-3
-
-
 def _interval(it, u: float, half: float) -> tuple[float, float]:
     """``u ± half`` in physical units (through the parameter's transformation)."""
     return it.from_u(u - half), it.from_u(u + half)
-
-
-def confirmations(pvec, fits) -> int:
-    """How many fits from distinct starts ended in the best fit's minimum (the best one included).
-
-    ``fits`` are ``(reduced χ², least-squares result, start u)``. Two starts that converge to the
-    same point although they started apart show that the optimum is the minimum of its
-    neighbourhood, not a local minimum one start happened to fall into: a misfit left there is
-    model error. Thresholds: :data:`SAME_MINIMUM_CHI2`, :data:`SAME_MINIMUM_X`,
-    :data:`DISTINCT_START_U`.
-    """
-    if not fits:
-        return 0
-    chi2_best, best, _ = min(fits, key=lambda f: f[0])
-    xb = pvec.values(best.x)
-    idx = [pvec.index(t.name) for t in pvec.targets]
-    starts = []
-    for chi2, res, u0 in fits:
-        if abs(chi2 - chi2_best) > SAME_MINIMUM_CHI2 * chi2_best:
-            continue
-        xv = pvec.values(res.x)
-        if not all(abs(xv[t.name] - xb[t.name]) <= SAME_MINIMUM_X * max(abs(xb[t.name]), 1e-3 * (t.upper - t.lower))
-                   for t in pvec.targets):
-            continue
-        u0 = np.asarray(u0, dtype=float)[idx]
-        if all(np.max(np.abs(u0 - s)) > DISTINCT_START_U for s in starts):
-            starts.append(u0)
-    return len(starts)
 
 
 class Optimiser:
@@ -313,16 +275,11 @@ class Optimiser:
                             break
                         if k + 1 >= max_starts:
                             break
-                    # the pass's best minimum holds against its valley (or, without a valley to walk,
-                    # two starts ended in it): model error, not a wrong basin; more starts cannot help
-                    k_best = min(range(len(fits)), key=lambda j: fits[j][0])
-                    best_walk = walks[k_best][1]
-                    if not accepted and (best_walk.get("held") if best_walk.get("done")
-                                         else confirmations(pvec, fits) >= 2):
+                    # model error, not a wrong basin (confirm module): more starts cannot help
+                    if not accepted and confirm.confirmed(pvec, fits, [w for _, w in walks]):
                         confirmed = True
-                        log.info("the minimum holds (reduced chi^2 %.4g): %s; the misfit is model error, "
-                                 "not a local minimum", fits[k_best][0], "no neighbour along the rod-preload "
-                                 "valley ends lower" if best_walk.get("done") else "two starts ended in it")
+                        log.info("the minimum holds (reduced chi^2 %.4g): the misfit is model error, not a "
+                                 "local minimum", min(f[0] for f in fits))
                     pass_reports.append({"pass": label, **ini.report()})
                     if accepted or confirmed:
                         break
@@ -331,7 +288,7 @@ class Optimiser:
                              self.options.accept_chi2)
                 init_report = {"passes": pass_reports, "wall_s": time.perf_counter() - t_ini,
                                "accept_chi2": self.options.accept_chi2, "accepted": accepted,
-                               "confirmations": confirmations(problem.pvec, fits), "fits": reports,
+                               "confirmations": confirm.confirmations(problem.pvec, fits), "fits": reports,
                                "simulations": sum(r["simulations"] for r in pass_reports),
                                "strategy": pass_reports[0]["strategy"]}
             else:
@@ -344,7 +301,7 @@ class Optimiser:
             k_best = min(range(len(fits)), key=lambda k: fits[k][0])
             chi2, res, _ = fits[k_best]
             walked = walks[k_best][1]
-            confirmed = bool(walked.get("held")) if walked.get("done") else confirmations(pvec, fits) >= 2
+            confirmed = confirm.confirmed(pvec, fits, [w for _, w in walks])
             res, periodic = self._periodic(problem, res)
             res, polish = self._polish(problem, res)
             result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)

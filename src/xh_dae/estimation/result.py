@@ -89,8 +89,9 @@ HAC_LAG_DEG = 10.0
 #: relative 95 % half-width above which a target parameter is reported as weakly identified
 WEAK_HALF_WIDTH = 0.10
 #: fraction of the Cauchy–Schwarz bound on the bias from the excess misfit, added as a standard
-#: uncertainty (module doc, "Model error"); calibrated on the mismatch study's study set
-MODEL_ERROR_KAPPA = 0.03
+#: uncertainty (module doc, "Model error"); the smallest value on a 0.005 grid that covers the truth
+#: of d in >= 90 % of the mismatch study's study set (27/30, reports/estimation/mismatch/discussion.md)
+MODEL_ERROR_KAPPA = 0.08
 _BOUND_TOL = 1e-6
 
 
