@@ -125,10 +125,11 @@ def test_result_reports_everything_the_issue_asks(recovered):
 def test_fitted_channels_match_a_fresh_simulation(recovered, params):
     """Guards against a bookkeeping error in the folding of samples onto one revolution."""
     v = {k: recovered.value(k) for k in ("subsidence", "reciprocating_mass", "rod_bending_stiffness",
-                                         "restitution", "guide_clearance")}
+                                         "restitution", "guide_clearance", "crosshead_mass")}
     pset = params.updated(subsidence=v["subsidence"], reciprocating_mass=v["reciprocating_mass"],
                           rod_youngs_modulus=v["rod_bending_stiffness"] / INERTIA,
-                          restitution=v["restitution"], guide_clearance=v["guide_clearance"])
+                          restitution=v["restitution"], guide_clearance=v["guide_clearance"],
+                          crosshead_mass=v["crosshead_mass"])
     theta = recovered.angles_rad
     t = np.mod(theta, 2 * math.pi) / (2 * math.pi / PERIOD)
     order = np.argsort(t)

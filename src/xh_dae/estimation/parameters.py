@@ -50,6 +50,7 @@ from the tied value, and reported like the contact nuisances.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -235,8 +236,6 @@ def parse_fit_names(text: str | Sequence[str] | None) -> list[str]:
             continue
         s = SPECS.get(n)
         if s is None:
-            import difflib
-
             close = difflib.get_close_matches(n, list(SPECS) + list(DERIVED), n=3, cutoff=0.5)
             raise UsageError(f"--fit: unknown parameter {n!r}",
                              ("did you mean " + " or ".join(map(repr, close)) + "?") if close else

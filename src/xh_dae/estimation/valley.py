@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, SolverError
+from ..errors import ParameterError, SolverError, UsageError
 
 log = logging.getLogger(__name__)
 
@@ -54,8 +54,6 @@ class WalkOptions:
     same: float = 2e-3
 
     def validate(self) -> None:
-        from ..errors import UsageError
-
         if not self.ratio > 1.0:
             raise UsageError(f"valley ratio {self.ratio} must be > 1", "e.g. 1.25")
         if self.max_steps < 0 or self.evaluations < 2:
