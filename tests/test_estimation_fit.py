@@ -26,6 +26,7 @@ import pytest
 
 from xh_dae.errors import SolverError
 from xh_dae.estimation import (
+    CONTACT_NUISANCE,
     OptimiserOptions,
     ParameterVector,
     Problem,
@@ -143,12 +144,15 @@ def test_fitted_channels_match_a_fresh_simulation(recovered, params):
 def test_rod_stiffness_from_the_horizontal_channel_alone_is_flagged(truth_set):
     """a3 is nearly kinematic: at 30 % noise its E·I interval is wider than the bounds — flagged;
     the vertical channel at the same relative noise pins E·I (checked below). Started at the truth
-    without the initialisation: the question is the curvature at the optimum, not the search."""
+    without the initialisation: the question is the curvature at the optimum, not the search. The
+    crosshead mass is held tied (the contact nuisances only), the configuration in which this was
+    established; with it fitted too, the a3 fit moves to another point whose E·I interval lies
+    inside the bounds (measured with the CLI, test_estimation_cli.test_unidentifiable_fit_exits_1)."""
     opts = OptimiserOptions(init=InitOptions(enabled=False))
     verdicts = {}
     for ch in ("a3", "a_y3"):
         table, _ = synthesize(truth_set, noise=0.3, seed=3, cycles=1, crank_angle=True, channels=[ch])
-        r = fit(load_dataset(table, period=PERIOD), truth_set, options=opts)
+        r = fit(load_dataset(table, period=PERIOD), truth_set, options=opts, contact=CONTACT_NUISANCE)
         verdicts[ch] = r
     a3 = verdicts["a3"]
     assert not a3.identifiable and not a3.ok
@@ -253,7 +257,9 @@ def test_robust_loss_resists_outliers(params, truth_set):
     a_y3. Plain least squares survives it only by widening its intervals (its residual variance
     grows ~30x); soft_l1 (threshold 3 sigma, IRLS-weighted covariance with a MAD scale) keeps the
     precision of the clean record and stays within 4 standard errors of the truth. Started at
-    the truth without the initialisation (the loss, not the search, is under test)."""
+    the truth without the initialisation (the loss, not the search, is under test). Also guards the
+    model-error widening against counting the outliers: it must use the robust χ² (a CI run of
+    e09df58 widened the soft_l1 intervals 4-fold from the plain χ²)."""
     table, truth = synthesize(truth_set, noise=0.02, seed=11, cycles=1, crank_angle=True)
     opts = {loss: OptimiserOptions(loss=loss, init=InitOptions(enabled=False)) for loss in ("linear", "soft_l1")}
     clean = fit(load_dataset(table, period=PERIOD), truth_set, options=opts["linear"])

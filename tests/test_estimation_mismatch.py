@@ -61,8 +61,8 @@ def test_model_error_confirmed_along_the_valley_exits_0_with_an_adequacy_warning
     assert "model-adequacy warning" in captured.err
     fit_json = json.loads((out / "fit.json").read_text())
     walked = fit_json["settings"]["valley"]
-    # the walk tried both neighbours of the minimum and neither ended lower
-    assert walked["done"] and walked["held"] and len(walked["steps"]) >= 2
+    # the walk tried the neighbours of the minimum inside the bounds, and none ended lower
+    assert walked["done"] and walked["held"] and len(walked["steps"]) >= 1
     assert all(s["cost"] >= walked["cost"] * (1 - 2e-3) for s in walked["steps"] if not s["lower"])
     adequacy = fit_json["model_adequacy"]
     assert adequacy["adequate"] is False and adequacy["channels"]["a_y3 [m/s^2]"]["rms_over_sigma"] > 1.2

@@ -4,11 +4,12 @@ A fit whose reduced χ² stays above the noise level is either in a wrong basin 
 one with a model that is not the machine. More starts can help only in the first case. The rule
 (:func:`confirmed`): the best minimum of a pass is confirmed when its walk along the rod-preload
 valley held (:func:`~xh_dae.estimation.valley.walk`: no neighbouring minimum along d·E·I = const
-is lower), the known row of wrong minima. Where d and E·I are not both fitted there is no valley
-to walk, and the older rule applies (:func:`confirmations`): two starts from distinct points
-ended in the same minimum. That rule alone is weak — two starts of one smoothed-signal
-initialisation share its basin, as 18 of the recovery study's 60 fits did when it was the rule
-(reports/estimation/discussion.md) — which is why the walk replaced it where it can.
+is lower), the known row of wrong minima, *and* two starts from distinct points ended in it
+(:func:`confirmations`). Either alone is weak: two starts of one smoothed-signal initialisation
+share its basin (18 of the recovery study's 60 fits, when that was the whole rule), and a walk
+holds in a wrong basin off the valley (a one-revolution same-model record: d +40 % at χ² 17, the
+second start elsewhere). Where d and E·I are not both fitted there is no valley to walk, and
+agreement alone decides.
 """
 
 from __future__ import annotations
@@ -54,4 +55,5 @@ def confirmed(pvec, fits, walks) -> bool:
         return False
     k = min(range(len(fits)), key=lambda j: fits[j][0])
     walked = walks[k]
-    return bool(walked.get("held")) if walked.get("done") else confirmations(pvec, fits) >= 2
+    agree = confirmations(pvec, fits) >= 2
+    return bool(walked.get("held")) and agree if walked.get("done") else agree

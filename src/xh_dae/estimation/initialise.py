@@ -111,8 +111,9 @@ class InitOptions:
         Simulations per refinement (:func:`broyden_lm`).
     valley, valley_starts
         Points of the scan along the rod-preload valley, and how many of them start a
-        continuation (one in the fast pass: its two starts then come from two scan minima, and
-        the optimiser's valley walk, :mod:`~xh_dae.estimation.valley`, covers the valley).
+        continuation. Two: with one, the fast pass's second start came from another scan minimum,
+        and a one-revolution same-model record lost its truth (d +40 % at χ² 17; the second valley
+        pick of the first minimum finds it, χ² 0.89).
     profile, profile_evaluations
         Profile the valley scan: at every valley point re-fit the other parameters (d held) with
         this many simulations, so that a valley that is not exactly d·E·I = const is followed.
@@ -128,7 +129,7 @@ class InitOptions:
     rtol: float = 1e-6
     max_evaluations: int = 12
     valley: int = 12
-    valley_starts: int = 1
+    valley_starts: int = 2
     profile: bool = False
     profile_evaluations: int = 6
 

@@ -12,8 +12,7 @@ Multistart. The starting points come from :class:`~xh_dae.estimation.initialise.
 (seeded scan of the smoothed cost): the best candidate is continued and fitted; if the fitted
 reduced :math:`\chi^2` exceeds ``accept_chi2`` (the fit explains the data worse than the noise
 would allow: a local minimum, or model error), it is walked along the rod-preload valley (below)
-and the next candidate is tried (``max_starts``; the fast pass's candidates come from distinct
-scan minima, since the walk covers the valley). If none is accepted and the best is not
+and the next candidate is tried (``max_starts``). If none is accepted and the best is not
 confirmed, a second, thorough pass (:meth:`InitOptions.thorough`: a finer scan whose refined
 points join the first pass's, profiled valley scans, finer bins, three smoothing widths)
 supplies up to ``max_starts_thorough`` more; the best fit is kept. Easy
@@ -447,7 +446,8 @@ class Optimiser:
             scale = np.where(se_h > 0, np.maximum(se_h, se_lin) / np.where(se_h > 0, se_h, 1.0), 1.0)
             cov_u = cov_h * np.outer(scale, scale)
             interval_method = "sandwich"
-        chi2_fit = 2 * problem.full_cost(u) / max(n - p, 1)
+        chi2_fit = (2 * problem.full_cost(u) / max(n - p, 1) if self.options.loss == "linear"  # robust: outliers
+                    else float(sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n))  # do not count
         widen = model_error_factor(chi2_fit, n - p, self.options.model_error) if self.options.ci != "profile" else 1.0
         if widen > 1.0:  # the bias the excess misfit can cause (result module doc, "Model error")
             cov_u = cov_u * widen ** 2
