@@ -48,10 +48,10 @@ of wrong minima is the rod-preload valley d·E·I = const, whose cost has a row 
 (:mod:`~xh_dae.estimation.valley`): every start that does not explain the data is therefore
 walked along it (:func:`~xh_dae.estimation.valley.walk`: local fits from the neighbouring valley
 points, moving on while they end lower), and the best minimum of a pass is confirmed when none
-of its neighbours ends lower; the thorough pass is then skipped, since more starts cannot lower a
-misfit that is model error. Both starts of the fast pass are fitted and walked: a start from a
-wrong mass region ends in a minimum that holds along its valley (study case 12 of the mismatch
-study: χ² 4.8 with m3 +5 % and d +24 %). The rule and its fallback where there is no valley
+of its neighbours ends lower and two starts ended in it; the thorough pass is then skipped, since
+more starts cannot lower a misfit that is model error. Both starts of the fast pass are fitted
+and walked: a start can end in a wrong mass basin whose minimum holds along its valley (study
+case 12 of the mismatch study: χ² 4.8 with m3 +5 % and d +24 %). The rule and its fallback where there is no valley
 to walk: :mod:`~xh_dae.estimation.confirm`. An unconfirmed fit above ``chi2_max`` may sit in a wrong
 basin and is *not converged* (exit 1).
 
