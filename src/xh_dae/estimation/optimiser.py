@@ -266,7 +266,7 @@ class Optimiser:
                                         "fitted_chi2_reduced": chi2, "status": int(res.status), "valley": walked,
                                         "simulations": problem.counters.simulations - sims_before})
                         fits.append((chi2, res, u_start))
-                        walks.append((chi2, walked))
+                        walks.append(walked)
                         if progress is not None:
                             progress(len(reports), None)
                         if chi2 <= self.options.accept_chi2:
@@ -275,7 +275,7 @@ class Optimiser:
                         if k + 1 >= max_starts:
                             break
                     # model error, not a wrong basin (confirm module): more starts cannot help
-                    if not accepted and confirm.confirmed(pvec, fits, [w for _, w in walks]):
+                    if not accepted and confirm.confirmed(pvec, fits, walks):
                         confirmed = True
                         log.info("the minimum holds (reduced chi^2 %.4g): the misfit is model error, not a "
                                  "local minimum", min(f[0] for f in fits))
@@ -296,11 +296,11 @@ class Optimiser:
                 if 2 * problem.full_cost(res.x) / dof > self.options.accept_chi2:
                     res, walked = self._walk(problem, res, staged=False)
                 fits.append((2 * problem.full_cost(res.x) / dof, res, u_init))
-                walks = [(fits[-1][0], walked)]
+                walks = [walked]
             k_best = min(range(len(fits)), key=lambda k: fits[k][0])
             chi2, res, _ = fits[k_best]
-            walked = walks[k_best][1]
-            confirmed = confirm.confirmed(pvec, fits, [w for _, w in walks])
+            walked = walks[k_best]
+            confirmed = confirm.confirmed(pvec, fits, walks)
             res, periodic = self._periodic(problem, res)
             res, polish = self._polish(problem, res)
             result = self._assemble(problem, res, initial_cost, init_report, wall, confirmed)
@@ -446,9 +446,12 @@ class Optimiser:
             scale = np.where(se_h > 0, np.maximum(se_h, se_lin) / np.where(se_h > 0, se_h, 1.0), 1.0)
             cov_u = cov_h * np.outer(scale, scale)
             interval_method = "sandwich"
-        chi2_fit = (2 * problem.full_cost(u) / max(n - p, 1) if self.options.loss == "linear"  # robust: outliers
-                    else float(sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n))  # do not count
-        widen = model_error_factor(chi2_fit, n - p, self.options.model_error) if self.options.ci != "profile" else 1.0
+        cost = problem.full_cost(u)
+        chi2 = 2 * cost / max(n - p, 1)
+        # does the fit explain the data? (the robust variance with a robust loss: outliers do not count)
+        chi2_stat = chi2 if self.options.loss == "linear" else float(
+            sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n)
+        widen = model_error_factor(chi2_stat, n - p, self.options.model_error) if self.options.ci != "profile" else 1.0
         if widen > 1.0:  # the bias the excess misfit can cause (result module doc, "Model error")
             cov_u = cov_u * widen ** 2
             interval_method += "+model-error"
@@ -459,11 +462,6 @@ class Optimiser:
         tq = t_quantile(n - p)
         dxdu = pvec.dx_du(u)
         values = pvec.values(u)
-        cost = problem.full_cost(u)
-        chi2 = 2 * cost / max(n - p, 1)
-        # does the fit explain the data? (the robust variance with a robust loss: outliers do not count)
-        chi2_stat = chi2 if self.options.loss == "linear" else float(
-            sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n)
         optimiser_converged = bool(res.status > 0) and ev.ok
         explains = bool(chi2_stat <= self.options.chi2_max)
         converged = optimiser_converged and (explains or confirmed)
@@ -471,7 +469,8 @@ class Optimiser:
         if optimiser_converged and not explains and confirmed:
             message += (f"; model-adequacy warning: reduced chi^2 {chi2_stat:.3g} > {self.options.chi2_max:g}, "
                         "the model does not explain the data to the noise level, but the minimum is confirmed "
-                        "(no neighbouring minimum along the rod-preload valley is lower): the estimate "
+                        "(no neighbouring minimum along the rod-preload valley is lower, and two starts ended "
+                        "in it): the estimate "
                         "stands, its intervals include the model error")
         elif optimiser_converged and not explains:
             message += (f"; but the model does not explain the data: reduced chi^2 {chi2_stat:.3g} > "
@@ -545,7 +544,7 @@ class Optimiser:
                     "channel_sigma_posterior_m_s2": {c: problem.sigma[c] * math.sqrt(v)
                                                      for c, v in zip(problem.channels, s2)},
                     "model_error": {"kappa": self.options.model_error, "factor": widen,
-                                    "chi2_reduced": chi2_fit, "dof": n - p, "interval_method": interval_method}}
+                                    "chi2_reduced": chi2_stat, "dof": n - p, "interval_method": interval_method}}
         return FitResult(
             names=pvec.names, estimates=estimates, derived=derived, correlation=corr, covariance=cov_u,
             identifiability=ident, converged=converged, message=message, initial_cost=initial_cost,
