@@ -729,18 +729,6 @@ def _commit() -> str:
         return "unknown"
 
 
-class _Progress:
-    """Progress bar on a terminal, else a log line per completed fit."""
-
-    def __init__(self, bar):
-        self.bar, self.t0 = bar, time.perf_counter()
-
-    def __call__(self, done, total=None):
-        self.bar(done, total)
-        if not self.bar.enabled and done:
-            log.info("%d/%d fits done (%.1f min)", done, total or 0, (time.perf_counter() - self.t0) / 60)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(HERE / "mismatch.toml"))
@@ -779,8 +767,8 @@ def main(argv=None) -> int:
     items = [{"case": c, "study": cfg["study"], "fit": cfg["fit"]} for c in cases]
     log.info("%d case(s) (%s) on %d worker(s)", len(items), args.which, workers)
     t0 = time.perf_counter()
-    with ProgressBar("mismatch study", len(items)) as bar:
-        results = run_points(run_case, items, workers=workers, progress=_Progress(bar))
+    with ProgressBar("mismatch study", len(items), logger=log) as bar:
+        results = run_points(run_case, items, workers=workers, progress=bar)
     wall = time.perf_counter() - t0
     rows = []
     for c, res in zip(cases, results):

@@ -50,7 +50,7 @@ sys.path.insert(0, str(HERE))
 
 from recovery_study import LABELS, draw_truths, study_record
 
-log = logging.getLogger("xh_dae.profile_check")
+log = logging.getLogger("profile_check")  # not under "xh_dae": run_case quietens that logger in serial runs
 
 
 def run_seed(item: dict) -> dict:
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
               "seed": int(c["seed"]) + 1000 * tid + k, "noise": float(c["noise"]), "study": cfg["study"]}
              for tid in c["truths"] for k in range(int(c["seeds"]))]
     wall = time.perf_counter()
-    with ProgressBar("profile check", len(items)) as bar:
+    with ProgressBar("profile check", len(items), logger=log) as bar:
         res = run_points(run_seed, items, workers=workers, progress=bar)
     wall = time.perf_counter() - wall
     failed = [(it["truth_id"], it["seed"], r.error) for it, r in zip(items, res) if not r.ok]

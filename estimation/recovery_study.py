@@ -49,7 +49,7 @@ HERE = Path(__file__).resolve().parent
 NAMES = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
 LABELS = {"subsidence": "d", "reciprocating_mass": "m3", "rod_bending_stiffness": "E·I"}
 
-log = logging.getLogger("xh_dae.recovery_study")
+log = logging.getLogger("recovery_study")  # not under "xh_dae": run_case quietens that logger in serial runs
 
 
 def draw_truths(cfg: dict) -> list[dict]:
@@ -324,7 +324,7 @@ def main(argv=None) -> int:
     log.info("%d fits (%d truths x %d noise levels) on %d workers", len(items), len(cases),
              len(cfg["study"]["noise_levels"]), workers)
     wall = time.perf_counter()
-    with ProgressBar("recovery study", len(items)) as bar:
+    with ProgressBar("recovery study", len(items), logger=log) as bar:
         results = run_points(run_case, items, workers=workers, progress=bar)
     wall = time.perf_counter() - wall
     rows = []

@@ -104,7 +104,7 @@ def test_result_reports_everything_the_issue_asks(recovered):
     targets = {"subsidence", "reciprocating_mass", "rod_bending_stiffness"}
     # the default nuisance parameters beside the targets: contact, the crosshead's vertical mass,
     # and a sensor bias and gain per channel
-    model_nuisance = {"restitution", "guide_clearance", "crosshead_mass"}
+    model_nuisance = {"restitution", "guide_clearance", "contact_stiffness", "crosshead_mass"}
     nuisance = model_nuisance | {f"{k}:{c}" for k in ("bias", "gain") for c in ("a_y3 [m/s^2]", "a3 [m/s^2]")}
     assert set(d["estimates"]) == targets | nuisance
     assert {k for k, e in d["estimates"].items() if e["kind"] != "nuisance"} == targets | model_nuisance
@@ -126,11 +126,12 @@ def test_result_reports_everything_the_issue_asks(recovered):
 def test_fitted_channels_match_a_fresh_simulation(recovered, params):
     """Guards against a bookkeeping error in the folding of samples onto one revolution."""
     v = {k: recovered.value(k) for k in ("subsidence", "reciprocating_mass", "rod_bending_stiffness",
-                                         "restitution", "guide_clearance", "crosshead_mass")}
+                                         "restitution", "guide_clearance", "contact_stiffness",
+                                         "crosshead_mass")}
     pset = params.updated(subsidence=v["subsidence"], reciprocating_mass=v["reciprocating_mass"],
                           rod_youngs_modulus=v["rod_bending_stiffness"] / INERTIA,
                           restitution=v["restitution"], guide_clearance=v["guide_clearance"],
-                          crosshead_mass=v["crosshead_mass"])
+                          contact_stiffness=v["contact_stiffness"], crosshead_mass=v["crosshead_mass"])
     theta = recovered.angles_rad
     t = np.mod(theta, 2 * math.pi) / (2 * math.pi / PERIOD)
     order = np.argsort(t)

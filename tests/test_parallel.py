@@ -147,3 +147,24 @@ def test_failed_sweep_point_is_recorded_while_the_rest_completes(client):
     # the branches continue across the failed point: still A-D and one death of C/D
     assert [b.letter for b in d.branches] == ["A", "B", "C", "D"]
     assert [(e.kind, e.branches) for e in d.events] == [("death", ("C", "D"))]
+
+
+def test_progress_bar_logs_each_step_when_not_on_a_terminal(caplog):
+    """Off a terminal the bar is silent on its stream but, given a logger, logs each completed
+    step once (a repeated call with the same count adds no line), with the count and time left."""
+    import io
+    import logging
+
+    from xh_dae.progress import ProgressBar
+
+    stream = io.StringIO()
+    logger = logging.getLogger("test_progress")
+    with caplog.at_level(logging.INFO, logger="test_progress"):
+        with ProgressBar("study", 3, stream=stream, logger=logger) as bar:
+            res = run_points(math.sqrt, [1.0, 4.0, 9.0], workers=0, progress=bar)
+            bar(3, 3)
+    assert [r.value for r in res] == [1.0, 2.0, 3.0]
+    assert stream.getvalue() == ""
+    lines = [r.getMessage() for r in caplog.records if r.name == "test_progress"]
+    assert [line.split(":")[1].split(",")[0].strip() for line in lines] == ["1/3 done", "2/3 done", "3/3 done"]
+    assert "about 0.0 min left" in lines[-1]

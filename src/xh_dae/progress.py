@@ -21,9 +21,13 @@ class ProgressBar:
         Number of steps.
     enabled
         ``None`` (default) enables the bar only if stderr is a TTY.
+    logger
+        Where the bar is off (a log file, a batch job), a :class:`logging.Logger` that gets one
+        line per completed step with the elapsed time and an estimate of the time left, so that
+        a long run shows it is alive; ``None``: silent.
     """
 
-    def __init__(self, label: str, total: int, enabled: bool | None = None, stream=None):
+    def __init__(self, label: str, total: int, enabled: bool | None = None, stream=None, logger=None):
         self.stream = stream or sys.stderr
         self.enabled = (self.stream.isatty() if hasattr(self.stream, "isatty") else False) \
             if enabled is None else enabled
@@ -32,6 +36,8 @@ class ProgressBar:
         self.done = 0
         self.t0 = time.perf_counter()
         self._last = 0.0
+        self.logger = logger
+        self._logged = 0
 
     def __call__(self, done: int, total: int | None = None) -> None:
         """Set progress to ``done`` of ``total`` steps and redraw (at most 10 times a second)."""
@@ -48,6 +54,12 @@ class ProgressBar:
             if done >= self.total:
                 self.stream.write("\n")
             self.stream.flush()
+        elif not self.enabled and self.logger is not None and done > self._logged:
+            self._logged = done
+            elapsed = now - self.t0
+            left = elapsed * (self.total - done) / done
+            self.logger.info("%s: %d/%d done, %.1f min elapsed, about %.1f min left", self.label, done,
+                             self.total, elapsed / 60.0, left / 60.0)
 
     def update(self, n: int = 1) -> None:
         """Advance by ``n`` steps."""

@@ -35,7 +35,7 @@ minimum was not confirmed: a wrong basin is possible) or unidentifiable; 2 usage
 
 Nuisance parameters fitted by default beside d, m3 and E·I: the phase (without a crank-angle
 column), a bias and a gain per channel (``--no-bias``, ``--no-gain``), the guide contact's
-restitution and clearance (``--contact fixed`` holds them) and the crosshead's vertical mass
+restitution, clearance and stiffness (``--contact fixed`` holds them) and the crosshead's vertical mass
 (``--crosshead-mass tied`` holds it at the parameter set's value).
 
 Intervals: ``--ci sandwich`` (default) gives 95 % intervals from the Newey–West covariance,
@@ -120,7 +120,7 @@ def build_parser():
                    help="estimate the sensor gain per channel (default: yes; a sensitivity is known to a few "
                         "per cent)")
     f.add_argument("--contact", choices=("fit", "fixed"), default="fit",
-                   help="fit: estimate the guide contact's restitution and clearance as nuisance parameters "
+                   help="fit: estimate the guide contact's restitution, clearance and stiffness as nuisance parameters "
                         "(default; they are never known for a real machine and bias the estimates when held "
                         "wrong); fixed: hold them at the parameter set's values")
     f.add_argument("--crosshead-mass", dest="crosshead_mass", choices=("fit", "tied"), default="fit",

@@ -48,7 +48,7 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle
     column; a sensor bias (``bias``) and gain (``gain``) per channel — every accelerometer has
     an offset and a sensitivity known to a few per cent; and the model parameters ``contact``
-    (:data:`~xh_dae.estimation.parameters.MODEL_NUISANCE`: restitution and guide clearance,
+    (:data:`~xh_dae.estimation.parameters.MODEL_NUISANCE`: restitution, guide clearance and contact stiffness,
     never known for a real machine, and the crosshead's vertical mass, which the parameter set
     ties to the reciprocating mass; ``()`` holds them at the parameter set's values). Only the
     window of ``revolutions`` revolutions from revolution ``start_revolution`` (counted from 0)

@@ -34,9 +34,10 @@ Kinds
 Roles
 -----
 A model parameter is a *target* (what the user asked for: d, m3, E·I by default) or a *contact*
-nuisance (:data:`CONTACT_NUISANCE`): the guide contact's restitution and clearance are never
-known for a real machine, and the fit's estimates of the targets are biased by 10–40 % when
-they are held at wrong values (issue 9), so they are fitted beside the targets. Their bounds
+nuisance (:data:`CONTACT_NUISANCE`): the guide contact's restitution, clearance and stiffness
+are never known for a real machine, and the fit's estimates of the targets are biased by
+10–40 % when they are held at wrong values (issue 9; a contact stiffness ×0.5 or ×1.5 alone
+moved d by 17–30 %), so they are fitted beside the targets. Their bounds
 come from the parameter set's [bounds] or, if absent, :func:`contact_bounds`. Contact nuisance
 parameters are reported but do not decide whether the fit is identifiable.
 
@@ -64,7 +65,7 @@ from ..physics.rod import second_moment
 #: the default parameters of ``xh-fit``
 DEFAULT_FIT = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
 #: contact parameters fitted as nuisance by default (module doc, "Roles")
-CONTACT_NUISANCE = ("restitution", "guide_clearance")
+CONTACT_NUISANCE = ("restitution", "guide_clearance", "contact_stiffness")
 #: the crosshead's vertical inertia, fitted apart from the reciprocating mass by default (module doc, "Roles")
 INERTIA_NUISANCE = ("crosshead_mass",)
 #: every model parameter fitted as nuisance by default
