@@ -117,15 +117,17 @@ def test_fit_channel_not_in_data_is_bad_data(tmp_path, capsys):
 
 def test_unidentifiable_fit_exits_1(tmp_path, capsys):
     """Rod stiffness from the horizontal channel alone at 30 % noise (see test_estimation_fit):
-    exit code 1 and the verdict in the JSON. The crosshead mass is held tied, the configuration in
-    which this record was found unidentifiable: with it fitted as well (the default) the fit moves
-    to m3 67 kg, crosshead mass 44 kg and an E·I interval inside the bounds (measured)."""
+    exit code 1 and the verdict in the JSON. The model nuisances are held (``--contact fixed
+    --crosshead-mass tied``): the question is whether a3 carries E·I. Measured with them fitted: the
+    crosshead mass fitted moves the fit to m3 67 kg, crosshead mass 44 kg and an E·I interval inside
+    the bounds; the contact stiffness fitted, a direction these data hardly constrain, ends the fit at
+    the evaluation limit (not converged, exit 1, E·I interval still wider than the bounds)."""
     data = tmp_path / "a3.csv"
     sets = ["--set", "subsidence=2.6e-4", "--set", "reciprocating_mass=78", "--set", "rod_youngs_modulus=1.7e11"]
     assert synth_main(sets + ["--channels", "a3", "--noise", "0.3", "--seed", "3", "--cycles", "1",
                               "--out", str(data), "-q"]) == 0
     capsys.readouterr()
-    code = fit_main([str(data), *sets, "--no-init", "--crosshead-mass", "tied", "--out", str(tmp_path / "fit"),
+    code = fit_main([str(data), *sets, "--no-init", "--contact", "fixed", "--crosshead-mass", "tied", "--out", str(tmp_path / "fit"),
                      "--json", "-q", "--no-plots"])
     summary = json.loads(capsys.readouterr().out)
     assert code == 1 and summary["converged"] and not summary["identifiable"]

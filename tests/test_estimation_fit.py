@@ -26,7 +26,6 @@ import pytest
 
 from xh_dae.errors import SolverError
 from xh_dae.estimation import (
-    CONTACT_NUISANCE,
     OptimiserOptions,
     ParameterVector,
     Problem,
@@ -146,14 +145,16 @@ def test_rod_stiffness_from_the_horizontal_channel_alone_is_flagged(truth_set):
     """a3 is nearly kinematic: at 30 % noise its E·I interval is wider than the bounds — flagged;
     the vertical channel at the same relative noise pins E·I (checked below). Started at the truth
     without the initialisation: the question is the curvature at the optimum, not the search. The
-    crosshead mass is held tied (the contact nuisances only), the configuration in which this was
-    established; with it fitted too, the a3 fit moves to another point whose E·I interval lies
-    inside the bounds (measured with the CLI, test_estimation_cli.test_unidentifiable_fit_exits_1)."""
+    model nuisances (contact, crosshead mass) are held at the truth's values: the question is
+    whether a3 carries E·I. With them fitted the verdict depends on which: with the crosshead mass
+    fitted the a3 fit moves to a point whose E·I interval lies inside the bounds, with the contact
+    stiffness fitted (a direction these data hardly constrain) the optimiser runs out of
+    evaluations — both measured with the CLI, test_estimation_cli.test_unidentifiable_fit_exits_1."""
     opts = OptimiserOptions(init=InitOptions(enabled=False))
     verdicts = {}
     for ch in ("a3", "a_y3"):
         table, _ = synthesize(truth_set, noise=0.3, seed=3, cycles=1, crank_angle=True, channels=[ch])
-        r = fit(load_dataset(table, period=PERIOD), truth_set, options=opts, contact=CONTACT_NUISANCE)
+        r = fit(load_dataset(table, period=PERIOD), truth_set, options=opts, contact=())
         verdicts[ch] = r
     a3 = verdicts["a3"]
     assert not a3.identifiable and not a3.ok
