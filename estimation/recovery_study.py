@@ -28,7 +28,7 @@ relative for d), coverage ``#{truth in 95 % interval}``, and the target count
 Usage (from the repository root)::
 
     python estimation/recovery_study.py [--config estimation/config.toml] [--out reports/estimation]
-                                        [--workers 2] [--truths N] [--report-only]
+                                        [--workers 2] [--truths N] [--noise LEVEL ...] [--report-only]
 """
 
 from __future__ import annotations
@@ -183,7 +183,11 @@ def write_markdown(path: Path, stats: dict, cfg: dict, df: pd.DataFrame, meta: d
 
     s, t = cfg["study"], cfg["targets"]
     lines = ["# Recovery study of `xh-fit`", "",
-             (f"{s['truths']} random truths × {len(s['noise_levels'])} noise levels, "
+             (f"{s['truths']} random truths × {len(s.get('noise_levels_run', s['noise_levels']))} noise level(s)"
+              + (f" (only {', '.join(f'{v * 100:g} %' for v in s['noise_levels_run'])} of the config's "
+                 f"{', '.join(f'{v * 100:g} %' for v in s['noise_levels'])} in this run, `--noise`)"
+                 if s.get("noise_levels_run") and len(s["noise_levels_run"]) < len(s["noise_levels"]) else "")
+              + ", "
              f"{s['cycles']} revolutions at {s['rate_Hz']:g} Hz, channels a_y3 and a3, "
              f"{'with' if s['crank_angle'] else 'no'} crank-angle column (the phase is "
              f"{'known' if s['crank_angle'] else 'estimated'}), fitted from the default initial guess "
@@ -298,6 +302,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE.parent / "reports" / "estimation"))
     ap.add_argument("--workers", type=int, default=None, help="Dask workers (default: the config's)")
     ap.add_argument("--truths", type=int, default=None, help="number of truths (default: the config's)")
+    ap.add_argument("--noise", type=float, nargs="+", default=None, metavar="LEVEL",
+                    help="run only these of the config's noise levels (fractions of the RMS, e.g. 0.05: the "
+                         "targets' level); the report covers the levels run")
     ap.add_argument("--report-only", action="store_true",
                     help="no fits: re-make summary.md/json and recovery.png from OUT/recovery.csv")
     args = ap.parse_args(argv)
@@ -306,6 +313,13 @@ def main(argv=None) -> int:
         cfg = tomllib.load(fh)
     if args.truths is not None:
         cfg["study"]["truths"] = args.truths
+    if args.noise is not None:
+        levels = [float(v) for v in cfg["study"]["noise_levels"]]
+        unknown = [v for v in args.noise if not any(math.isclose(v, x) for x in levels)]
+        if unknown:
+            ap.error(f"--noise {unknown[0]:g} is not a noise level of {args.config} ({levels}); "
+                     "pick from them (each level has its own noise seeds)")
+        cfg["study"]["noise_levels_run"] = [x for x in levels if any(math.isclose(v, x) for v in args.noise)]
     workers = args.workers if args.workers is not None else cfg["study"].get("workers", 2)
     from xh_dae.io import write_csv
     from xh_dae.parallel import run_points
@@ -315,14 +329,18 @@ def main(argv=None) -> int:
     if args.report_only:
         df = pd.read_csv(out / "recovery.csv", keep_default_na=False, na_values=[""])
         with open(out / "summary.json", encoding="utf-8") as fh:
-            meta = json.load(fh)["run"]
+            saved = json.load(fh)
+        meta = saved["run"]
+        if "noise_levels_run" in saved.get("config", {}).get("study", {}):
+            cfg["study"]["noise_levels_run"] = saved["config"]["study"]["noise_levels_run"]
         _report(df, cfg, out, meta)
         return 0
     cases = draw_truths(cfg)
     items = [{**c, "noise": float(nz), "noise_seed": c["noise_seed"] + i, "study": cfg["study"]}
-             for i, nz in enumerate(cfg["study"]["noise_levels"]) for c in cases]
+             for i, nz in enumerate(cfg["study"]["noise_levels"]) for c in cases
+             if float(nz) in cfg["study"].get("noise_levels_run", [float(nz)])]
     log.info("%d fits (%d truths x %d noise levels) on %d workers", len(items), len(cases),
-             len(cfg["study"]["noise_levels"]), workers)
+             len(cfg["study"].get("noise_levels_run", cfg["study"]["noise_levels"])), workers)
     wall = time.perf_counter()
     with ProgressBar("recovery study", len(items), logger=log) as bar:
         results = run_points(run_case, items, workers=workers, progress=bar)

@@ -1,0 +1,56 @@
+"""The recovery study's harness (estimation/recovery_study.py) without fitting: ``--noise``."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def rs():
+    spec = importlib.util.spec_from_file_location("recovery_study", ROOT / "estimation" / "recovery_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["recovery_study"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_noise_level_not_in_the_config_is_a_usage_error(rs, tmp_path, capsys):
+    """A level the config does not list has no noise seeds of its own: exit 2 naming the levels."""
+    with pytest.raises(SystemExit) as exc:
+        rs.main(["--noise", "0.07", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--noise 0.07 is not a noise level" in err and "0.05" in err
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_noise_selects_the_levels_and_keeps_their_seeds(rs, monkeypatch, tmp_path):
+    """Only the chosen level's fits run, with the seeds they have in the full study (the seed of
+    level i is the truth's noise seed + i, so a partial run repeats the full run's records)."""
+    with open(ROOT / "estimation" / "config.toml", "rb") as fh:
+        cfg = tomllib.load(fh)
+    levels = [float(v) for v in cfg["study"]["noise_levels"]]
+    seen = {}
+
+    def fake_run_points(fn, items, workers=None, progress=None):
+        seen["items"] = list(items)
+        raise SystemExit(0)  # stop before fitting or writing
+
+    import xh_dae.parallel
+
+    monkeypatch.setattr(xh_dae.parallel, "run_points", fake_run_points)
+    with pytest.raises(SystemExit):
+        rs.main(["--noise", "0.05", "--truths", "3", "--out", str(tmp_path)])
+    items = seen["items"]
+    i = levels.index(0.05)
+    base = {c["truth_id"]: c["noise_seed"] for c in rs.draw_truths({**cfg, "study": {**cfg["study"], "truths": 3}})}
+    assert [it["noise"] for it in items] == [0.05] * 3
+    assert [it["noise_seed"] for it in items] == [base[it["truth_id"]] + i for it in items]
+    assert not any(tmp_path.iterdir())
