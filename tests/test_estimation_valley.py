@@ -79,8 +79,9 @@ def test_walk_ends_at_the_lowest_minimum_of_the_row(pvec, k0):
     moves = [s for s in rep["steps"] if s["lower"]]
     assert len(moves) == abs(k0)
     # the way back is never retried: at most one wrong-direction try (first try upwards from below
-    # needs none; from above, ×1.25 is tried first and is higher) and one overshoot at the end
-    assert len(rep["steps"]) <= abs(k0) + 2
+    # needs none; from above, ×1.25 is tried first and is higher) and the overshoot at the end,
+    # two points (WalkOptions.reach 2: the next one is tried when the nearer one is higher)
+    assert len(rep["steps"]) <= abs(k0) + 3
     assert rep["simulations"] == 10 * (len(rep["steps"]) + len(moves))
 
 
@@ -88,8 +89,35 @@ def test_a_minimum_whose_neighbours_are_higher_holds(pvec):
     p = Rippled(pvec)
     res, rep = walk(p, p.local, _at(pvec, 0))
     assert rep["held"] and not rep["moved"]
-    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8]
+    # both neighbours, then the next points each way (reach 2), all higher
+    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, 1.5625, 0.64]
     assert np.array_equal(res.x, _at(pvec, 0).x)
+    _, rep = walk(p, p.local, _at(pvec, 0), WalkOptions(reach=1))
+    assert rep["held"] and [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8]
+
+
+class NotMonotone(Rippled):
+    """A row whose start (k = −1) has higher neighbours at k = 0 and −2 and the lowest minimum at
+    k = 1 (the shape measured on a one-revolution record: χ² 16 at the start, higher at × 1.25,
+    the truth at × 1.25²). The points beyond the E·I bounds move onto them (k = −3 → −2, 3 → 3)."""
+
+    COSTS = {-3: 30.0, -2: 19.8, -1: 16.0, 0: 27.0, 1: 0.9, 2: 1.7, 3: 2.5}
+
+    def cost(self, u) -> float:
+        return 1000.0 * self.COSTS[round(_index(self.pvec.values(u)["rod_bending_stiffness"]))]
+
+
+def test_the_next_valley_point_is_tried_when_the_nearer_one_is_higher(pvec):
+    p = NotMonotone(pvec)
+    res, rep = walk(p, p.local, _at(pvec, -1))
+    assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(1.0, abs=1e-9)
+    assert rep["held"] and rep["moves"] == 1
+    # both ±1, then both ±2 (k = 1 lower); from k = 1 onwards: k = 2 and k = 3 higher (the way
+    # back is not retried)
+    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, 1.5625, 0.64, 1.25, 1.5625]
+    # with a reach of one the start holds: the shape that accepted a wrong basin
+    res, rep = walk(p, p.local, _at(pvec, -1), WalkOptions(reach=1))
+    assert rep["held"] and not rep["moved"]
 
 
 def test_walk_stops_at_a_minimum_that_explains_the_data(pvec):

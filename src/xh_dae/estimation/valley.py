@@ -15,8 +15,9 @@ fit starts from each neighbouring valley point: E·I multiplied or divided by ``
 or multiplied by it (the preload kept), all other parameters as fitted. The lower of the two, if
 lower than the minimum, becomes the minimum, and the walk goes on in its direction (both are
 tried: a start between two basins can have a lower neighbour on each side, and the first one
-tried may lead away from the truth). A minimum that no neighbour
-undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
+tried may lead away from the truth). Where neither is lower the next valley points
+(``ratio``², :attr:`WalkOptions.reach`) are tried, since the row is not monotone. A minimum that
+no neighbour within that reach undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
 minimum that explains the data. The neighbours' fits are capped
 at ``evaluations`` least-squares evaluations (a wrong basin need not be fitted to the end); one
 that ends lower is continued to convergence.
@@ -45,19 +46,24 @@ class WalkOptions:
     ``ratio`` is the E·I factor between neighbouring valley points (the spacing of the ripple's
     minima, module doc); ``max_steps`` bounds the moves; ``evaluations`` caps a neighbour's fit;
     ``same`` is the relative cost difference below which a neighbour is no lower (the fits'
-    ``ftol`` is 1e-6, and a neighbour that returns to the same minimum differs by less).
+    ``ftol`` is 1e-6, and a neighbour that returns to the same minimum differs by less);
+    ``reach`` is how many valley points each way are tried before a minimum holds: the row is
+    not monotone (a one-revolution record of the default machine, d 0.3 mm: its minimum at
+    E·I × 0.61 of the truth, reduced χ² 16, had a higher neighbour at × 1.25 and the truth at
+    × 1.25²), so the next point is tried only when the nearer one is no lower.
     """
 
     ratio: float = 1.25
     max_steps: int = 6
     evaluations: int = 12
     same: float = 2e-3
+    reach: int = 2
 
     def validate(self) -> None:
         if not self.ratio > 1.0:
             raise UsageError(f"valley ratio {self.ratio} must be > 1", "e.g. 1.25")
-        if self.max_steps < 0 or self.evaluations < 2:
-            raise UsageError("valley max_steps must be >= 0 and evaluations >= 2", "e.g. 6 and 12")
+        if self.max_steps < 0 or self.evaluations < 2 or self.reach < 1:
+            raise UsageError("valley max_steps must be >= 0, evaluations >= 2 and reach >= 1", "e.g. 6, 12 and 2")
 
 
 def applicable(pvec) -> bool:
@@ -143,13 +149,17 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
 
     # both neighbours of the start: the lower one sets the direction (a start between two basins
     # may have a lower neighbour on each side; the greedy first one can lead away from the truth)
+    # (the next valley point each way only when the nearer ones are no lower: the row is not monotone)
     found = []
-    for factor in (o.ratio, 1.0 / o.ratio):
-        got = attempt(factor)
-        if got is not None:
-            found.append((got[1], factor, got[0]))
-            if got[1] <= stop_cost:
-                break
+    for k in range(1, o.reach + 1):
+        for sign in (1, -1):
+            got = attempt(o.ratio ** (sign * k))
+            if got is not None:
+                found.append((got[1], sign, got[0]))
+                if got[1] <= stop_cost:
+                    break
+        if found:
+            break
     moves, direction = 0, None
     if found:
         cost, direction, trial = min(found, key=lambda t: t[0])
@@ -158,7 +168,10 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
-        got = attempt(direction)  # on in this direction; the way back is known higher
+        for k in range(1, o.reach + 1):  # on in this direction; the way back is known higher
+            got = attempt(o.ratio ** (direction * k))
+            if got is not None:
+                break
         if got is None:
             break
         best, best_cost = got
