@@ -10,7 +10,10 @@ reuses the machine's cache on purpose. A module may
 still set the variable for its own tests (``test_mechanism.py`` and ``test_sensitivity_dae.py``
 check the files in their cache)."""
 
+import importlib.util
 import os
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -48,3 +51,13 @@ def _session_compile_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(CACHE_ENV, str(cache))
         yield
+
+
+def load_study_script(name: str):
+    """Import ``estimation/<name>.py`` (a script, not a package module) as module ``name``."""
+    path = Path(__file__).resolve().parents[1] / "estimation" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod

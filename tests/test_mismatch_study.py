@@ -11,16 +11,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import load_study_script
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "estimation" / "mismatch.toml"
@@ -28,11 +27,7 @@ CONFIG = ROOT / "estimation" / "mismatch.toml"
 
 @pytest.fixture(scope="module")
 def ms():
-    spec = importlib.util.spec_from_file_location("mismatch_study", ROOT / "estimation" / "mismatch_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["mismatch_study"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study_script("mismatch_study")
 
 
 @pytest.fixture(scope="module")

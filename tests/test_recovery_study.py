@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 import tomllib
 from pathlib import Path
 
 import pytest
+from conftest import load_study_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def rs():
-    spec = importlib.util.spec_from_file_location("recovery_study", ROOT / "estimation" / "recovery_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["recovery_study"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_study_script("recovery_study")
 
 
 def test_noise_level_not_in_the_config_is_a_usage_error(rs, tmp_path, capsys):
