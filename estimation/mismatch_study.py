@@ -57,7 +57,12 @@ or ``--set holdout`` the rows of the other set already in ``cases.csv`` are kept
 Usage (from the repository root)::
 
     python estimation/mismatch_study.py [--config estimation/mismatch.toml] [--out DIR]
-        [--set study|holdout|all] [--workers 2] [--cases N] [--report-only]
+        [--set study|holdout|all] [--workers 2] [--cases N] [--report-only] [--resume | --restart]
+
+Every finished case is also appended to ``OUT/mismatch-SET.ckpt`` (:mod:`study_run`)
+at once, so a stopped run loses no finished fit: ``--resume`` continues it (same commit and
+config only), ``--restart`` discards it; a plain rerun refuses to start while it exists (exit 2).
+The file is deleted once ``cases.csv`` and the report are written.
 """
 
 from __future__ import annotations
@@ -67,7 +72,6 @@ import dataclasses
 import json
 import logging
 import math
-import subprocess
 import sys
 import tempfile
 import time
@@ -79,6 +83,10 @@ import numpy as np
 import pandas as pd
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import study_run  # noqa: E402 - the scripts' shared run helpers, beside this file
+from study_run import add_checkpoint_arguments, open_checkpoint  # noqa: E402
+
 SETS = ("study", "holdout")
 SINGLE = ("contact", "contact_stiffness", "guide_clearance", "rod_modes", "crosshead_mass", "sensor")
 CLASSES = (*SINGLE, "combined", "none")
@@ -718,17 +726,6 @@ def read_cases(path: Path) -> pd.DataFrame:
     return pd.read_csv(path, keep_default_na=False, na_values=[""])
 
 
-def _commit() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=HERE,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(HERE / "mismatch.toml"))
@@ -740,6 +737,7 @@ def main(argv=None) -> int:
                          "the set's rows in OUT/cases.csv are replaced)")
     ap.add_argument("--report-only", action="store_true",
                     help="no fits: rebuild summary.md/json and the figures from OUT/cases.csv")
+    add_checkpoint_arguments(ap, "mismatch-SET.ckpt")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     with open(args.config, "rb") as fh:
@@ -765,10 +763,14 @@ def main(argv=None) -> int:
     if args.cases is not None:
         cases = cases[:args.cases]
     items = [{"case": c, "study": cfg["study"], "fit": cfg["fit"]} for c in cases]
-    log.info("%d case(s) (%s) on %d worker(s)", len(items), args.which, workers)
+    commit = study_run.commit()
+    ck, resumed = open_checkpoint(ap, args, out / f"mismatch-{args.which}.ckpt", cfg, run_commit=commit,
+                                  key=lambda it: f"{it['case']['set']}-{it['case']['case']}-{it['case']['seed']}")
+    log.info("%d case(s) (%s) on %d worker(s)%s", len(items), args.which, workers,
+             f"; {resumed} from the checkpoint" if resumed else "")
     t0 = time.perf_counter()
     with ProgressBar("mismatch study", len(items), logger=log) as bar:
-        results = run_points(run_case, items, workers=workers, progress=bar)
+        results = run_points(run_case, items, workers=workers, progress=bar, checkpoint=ck)
     wall = time.perf_counter() - t0
     rows = []
     for c, res in zip(cases, results):
@@ -791,11 +793,12 @@ def main(argv=None) -> int:
             meta = {"runs": {k: v for k, v in (meta.get("runs") or {}).items() if k not in ran}}
     for set_name in ran:
         meta["runs"][set_name] = {"cases": int((df["set"] == set_name).sum()), "wall_s": wall, "workers": workers,
-                                  "commit": _commit(), "finished": time.strftime("%Y-%m-%d %H:%M"),
-                                  "limited_to_first": args.cases}
+                                  "commit": commit, "finished": time.strftime("%Y-%m-%d %H:%M"),
+                                  "limited_to_first": args.cases, "cases_from_checkpoint": resumed}
     df = ordered(df)
     write_csv(out / "cases.csv", df)
     build_report(df, cfg, out, meta)
+    ck.remove()  # the outputs hold every case now
     print((out / "summary.md").read_text())
     return 0
 

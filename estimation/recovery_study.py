@@ -29,6 +29,10 @@ Usage (from the repository root)::
 
     python estimation/recovery_study.py [--config estimation/config.toml] [--out reports/estimation]
                                         [--workers 2] [--truths N] [--noise LEVEL ...] [--report-only]
+                                        [--resume | --restart]
+
+Every finished fit is also appended to ``OUT/recovery.ckpt`` (:mod:`study_run`) at once, so a
+stopped run loses no finished fit: ``--resume`` continues it, ``--restart`` discards it.
 """
 
 from __future__ import annotations
@@ -46,6 +50,9 @@ import numpy as np
 import pandas as pd
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import study_run  # noqa: E402 - the scripts' shared run helpers, beside this file
+from study_run import add_checkpoint_arguments, open_checkpoint  # noqa: E402
 NAMES = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
 LABELS = {"subsidence": "d", "reciprocating_mass": "m3", "rod_bending_stiffness": "E·I"}
 
@@ -307,6 +314,7 @@ def main(argv=None) -> int:
                          "targets' level); the report covers the levels run")
     ap.add_argument("--report-only", action="store_true",
                     help="no fits: re-make summary.md/json and recovery.png from OUT/recovery.csv")
+    add_checkpoint_arguments(ap, "recovery.ckpt")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     with open(args.config, "rb") as fh:
@@ -339,11 +347,15 @@ def main(argv=None) -> int:
     items = [{**c, "noise": float(nz), "noise_seed": c["noise_seed"] + i, "study": cfg["study"]}
              for i, nz in enumerate(cfg["study"]["noise_levels"]) for c in cases
              if float(nz) in cfg["study"].get("noise_levels_run", [float(nz)])]
-    log.info("%d fits (%d truths x %d noise levels) on %d workers", len(items), len(cases),
-             len(cfg["study"].get("noise_levels_run", cfg["study"]["noise_levels"])), workers)
+    commit = study_run.commit()
+    ck, resumed = open_checkpoint(ap, args, out / "recovery.ckpt", cfg, run_commit=commit,
+                                  key=lambda it: f"{it['truth_id']}-{it['noise']!r}-{it['noise_seed']}")
+    log.info("%d fits (%d truths x %d noise levels) on %d workers%s", len(items), len(cases),
+             len(cfg["study"].get("noise_levels_run", cfg["study"]["noise_levels"])), workers,
+             f"; {resumed} from the checkpoint" if resumed else "")
     wall = time.perf_counter()
     with ProgressBar("recovery study", len(items), logger=log) as bar:
-        results = run_points(run_case, items, workers=workers, progress=bar)
+        results = run_points(run_case, items, workers=workers, progress=bar, checkpoint=ck)
     wall = time.perf_counter() - wall
     rows = []
     for it, res in zip(items, results):
@@ -358,7 +370,9 @@ def main(argv=None) -> int:
     df = pd.DataFrame(rows).sort_values(["noise", "truth_id"]).reset_index(drop=True)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "recovery.csv", df)
-    _report(df, cfg, out, {"wall_s": wall, "workers": workers, "fits": len(items)})
+    _report(df, cfg, out, {"wall_s": wall, "workers": workers, "fits": len(items), "fits_from_checkpoint": resumed,
+                           "commit": commit, "finished": time.strftime("%Y-%m-%d %H:%M")})
+    ck.remove()  # the outputs hold every fit now
     return 0
 
 

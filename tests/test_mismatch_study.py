@@ -235,3 +235,46 @@ def test_coverage_by_method_against_hand_computation(ms, cfg):
     for name in ("sandwich", "sandwich+model-error"):
         assert again[name]["covered"] == cbm[name]["covered"]
         assert again[name]["median_half_width_rel"] == pytest.approx(cbm[name]["median_half_width_rel"], rel=1e-9)
+
+
+class _Stop(BaseException):
+    """Stands for the kill of a run (Ctrl-C, a lost session) after some cases: not an Exception, so not a
+    failed point."""
+
+
+def test_a_stopped_run_resumes_without_refitting_its_finished_cases(ms, monkeypatch, tmp_path, capsys):
+    # run_case replaced by a stand-in that returns the case's truth row as an exact fit, so the
+    # harness (checkpoint, resume rules, final table) is tested without fitting
+    fitted = []
+
+    def fake_run_case(item, stop_after=None):
+        c = item["case"]
+        if stop_after is not None and len(fitted) == stop_after:
+            raise _Stop
+        fitted.append(c["case"])
+        d = c["truth"]["subsidence"]
+        m3, ei = c["truth"]["reciprocating_mass"], 5e4
+        return {**ms.case_row(c), "status": "ok", "d_est [m]": d, "d_ci_lo [m]": 0.95 * d, "d_ci_hi [m]": 1.05 * d,
+                "exit_code": 0, "wall_s": 1.0, "simulations": 10, "EI_true [N m^2]": ei, "m3_est [kg]": m3,
+                "m3_flagged": False, "EI_est [N m^2]": ei, "EI_flagged": False, "interval_method": "linear",
+                "chi2_reduced": 1.0}
+
+    argv = ["--set", "holdout", "--cases", "4", "--workers", "0", "--out", str(tmp_path), "--config", str(CONFIG)]
+    ckpt = tmp_path / "mismatch-holdout.ckpt"
+    monkeypatch.setattr(ms, "run_case", lambda item: fake_run_case(item, stop_after=2))
+    with pytest.raises(_Stop):
+        ms.main(argv)
+    assert fitted == [0, 1] and ckpt.exists() and not (tmp_path / "cases.csv").exists()
+    # a plain rerun would discard the two finished fits: refused, exit 2, the fix named
+    monkeypatch.setattr(ms, "run_case", fake_run_case)
+    with pytest.raises(SystemExit) as e:
+        ms.main(argv)
+    assert e.value.code == 2
+    assert "holds 2 completed point(s)" in capsys.readouterr().err
+    assert ms.main([*argv, "--resume"]) == 0
+    assert fitted == [0, 1, 2, 3]  # only the two unfinished cases were fitted
+    df = ms.read_cases(tmp_path / "cases.csv")
+    assert list(df["case"]) == [0, 1, 2, 3] and (df["status"] == "ok").all()
+    assert not ckpt.exists()  # removed once the outputs are written
+    run = json.loads((tmp_path / "summary.json").read_text())["run"]["runs"]["holdout"]
+    assert run["cases_from_checkpoint"] == 2

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from xh_dae import load_parameter_set
-from xh_dae.parallel import PointResult, PointRunner, call_point, default_workers, run_points
+from xh_dae.parallel import (Checkpoint, CheckpointError, PointResult, PointRunner, call_point, default_workers,
+                              run_points)
 from xh_dae.analysis.sensitivity import compute_sensitivity
 from xh_dae.analysis.sensitivity.quasi_static_point import quasi_static_point
 from xh_dae.reports.sensitivity import sensitivity_table
@@ -168,3 +169,83 @@ def test_progress_bar_logs_each_step_when_not_on_a_terminal(caplog):
     lines = [r.getMessage() for r in caplog.records if r.name == "test_progress"]
     assert [line.split(":")[1].split(",")[0].strip() for line in lines] == ["1/3 done", "2/3 done", "3/3 done"]
     assert "about 0.0 min left" in lines[-1]
+
+
+# ---------------------------------------------------------------------------------------------- checkpoints
+CALLS: list = []
+
+
+def _counted_sqrt(x):
+    CALLS.append(x)
+    return math.sqrt(x)
+
+
+def test_checkpoint_resumes_a_stopped_run_and_retries_failed_points(tmp_path):
+    path = tmp_path / "run.ckpt"
+    CALLS.clear()
+    first = run_points(_counted_sqrt, ITEMS, workers=0, checkpoint=Checkpoint(path, "method A"))
+    _check_items(first)
+    assert CALLS == ITEMS
+    # a second run with the same context: the three successful points come from the file, the two
+    # failed ones run again; the results are the same objects' values in the same order
+    CALLS.clear()
+    calls = []
+    again = run_points(_counted_sqrt, ITEMS, workers=0, checkpoint=Checkpoint(path, "method A"),
+                       progress=lambda d, t: calls.append((d, t)))
+    _check_items(again)
+    assert CALLS == [-1.0, "x"]
+    assert calls[0] == (3, 5) and calls[-1] == (5, 5)
+    assert [r.seconds for r in again if r.ok] == [r.seconds for r in first if r.ok]  # stored, not rerun
+    # the items in another order: matched by key, not position
+    CALLS.clear()
+    shuffled = run_points(_counted_sqrt, [2.0, 9.0, 4.0], workers=0, checkpoint=Checkpoint(path, "method A"))
+    assert [r.value for r in shuffled] == [math.sqrt(2.0), 3.0, 2.0] and CALLS == []
+
+
+def test_checkpoint_of_another_context_or_file_is_refused(tmp_path):
+    path = tmp_path / "run.ckpt"
+    run_points(math.sqrt, [1.0, 4.0], workers=0, checkpoint=Checkpoint(path, "commit abc"))
+    with pytest.raises(CheckpointError, match="another run"):
+        run_points(math.sqrt, [1.0, 4.0], workers=0, checkpoint=Checkpoint(path, "commit def"))
+    foreign = tmp_path / "notes.txt"
+    foreign.write_text("not a checkpoint\n")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        Checkpoint(foreign, "commit abc").load()
+
+
+def test_checkpoint_ignores_a_record_cut_short_by_a_kill(tmp_path, caplog):
+    path = tmp_path / "run.ckpt"
+    ck = Checkpoint(path, "c")
+    run_points(math.sqrt, [1.0, 4.0, 9.0], workers=0, checkpoint=ck)
+    assert sorted(ck.load()) == ["1.0", "4.0", "9.0"]
+    data = path.read_bytes()
+    path.write_bytes(data[:-5])  # the last record half-written
+    with caplog.at_level("WARNING", logger="xh_dae.parallel"):
+        assert sorted(Checkpoint(path, "c").load()) == ["1.0", "4.0"]
+    assert "damaged last record" in caplog.text
+    ck.remove()
+    assert not path.exists()
+
+
+def test_cluster_run_takes_stored_points_from_the_checkpoint(client, tmp_path):
+    path = tmp_path / "run.ckpt"
+    ck = Checkpoint(path, "c")
+    # a stored point with a value the function would not give: it must come back unchanged
+    ck.add(repr(4.0), PointResult(True, "stored", None, 0.0))
+    ck.close()
+    res = run_points(math.sqrt, ITEMS, scheduler=client, checkpoint=Checkpoint(path, "c"))
+    assert [r.value for r in res] == ["stored", 3.0, None, None, math.sqrt(2.0)]
+    assert sorted(Checkpoint(path, "c").load()) == [repr(2.0), repr(4.0), repr(9.0)]  # the new successes added
+
+
+def test_checkpoint_start_never_discards_a_stopped_run_silently(tmp_path):
+    path = tmp_path / "run.ckpt"
+    run_points(math.sqrt, [1.0, 4.0], workers=0, checkpoint=Checkpoint.start(path, "c"))
+    with pytest.raises(CheckpointError, match="holds 2 completed point.*--resume.*--restart"):
+        Checkpoint.start(path, "c")
+    with pytest.raises(CheckpointError, match="exclude each other"):
+        Checkpoint.start(path, "c", resume=True, restart=True)
+    assert len(Checkpoint.start(path, "c", resume=True).load()) == 2
+    with pytest.raises(CheckpointError, match="another run"):
+        Checkpoint.start(path, "d", resume=True)
+    assert Checkpoint.start(path, "d", restart=True).load() == {} and not path.exists()

@@ -35,7 +35,7 @@ def test_noise_selects_the_levels_and_keeps_their_seeds(rs, monkeypatch, tmp_pat
     levels = [float(v) for v in cfg["study"]["noise_levels"]]
     seen = {}
 
-    def fake_run_points(fn, items, workers=None, progress=None):
+    def fake_run_points(fn, items, workers=None, progress=None, checkpoint=None):
         seen["items"] = list(items)
         raise SystemExit(0)  # stop before fitting or writing
 

@@ -36,6 +36,13 @@ Failures
 An exception raised by ``fn`` becomes ``PointResult(ok=False, error="TypeName: message")``;
 so does a lost worker or a task Dask could not run. The other points complete regardless.
 
+Checkpoints
+-----------
+``run_points(..., checkpoint=Checkpoint(path, context, key))`` appends every completed point to
+``path`` as it finishes (flushed and synced), and skips the points already there, so a run that
+was stopped (killed, a lost session, a power cut) resumes where it stopped: see
+:class:`Checkpoint`. Only successful points are kept; a failed one is tried again.
+
 Logging
 -------
 Dask's own loggers (``distributed.*``) are set to WARNING while the runner works, unless the
@@ -47,6 +54,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import pickle
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -76,6 +84,146 @@ class PointResult:
     value: Any
     error: str | None
     seconds: float
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be resumed (another run's, or not a checkpoint)."""
+
+
+class Checkpoint:
+    """The completed points of a run, kept in a file so that a stopped run can resume.
+
+    Parameters
+    ----------
+    path
+        The checkpoint file. Created (with its directory) by the first completed point.
+    context
+        What must be the same for stored points to be reused: e.g. the code's commit and a hash
+        of the configuration. A file written with another context is refused
+        (:class:`CheckpointError`), so results of two methods are never mixed.
+    key
+        ``key(item) -> str``, unique per item (default ``repr``). Points are matched by key, not
+        by position, so a resumed run may list its items in another order.
+
+    Notes
+    -----
+    The file is a sequence of pickles: a header ``{"format", "context"}``, then one
+    ``(key, PointResult)`` per completed point, each flushed and ``fsync``-ed before the next
+    point is reported. A record cut short by a kill is ignored when the file is read (that point
+    runs again). Read only checkpoints you wrote: unpickling runs code.
+    """
+
+    FORMAT = "xh-dae point checkpoint 1"
+
+    @classmethod
+    def start(cls, path: str | os.PathLike, context: str, key: Callable[[Any], str] = repr, resume: bool = False,
+              restart: bool = False) -> Checkpoint:
+        """The checkpoint of a run about to start (the ``--resume``/``--restart`` rule of our scripts).
+
+        ``resume``: reuse the stored points (the file must match ``context``); ``restart``: delete
+        the file first. With neither, an existing file is an error, so that the points of a stopped
+        run are never discarded by a plain rerun.
+
+        Raises
+        ------
+        CheckpointError
+            A stored run exists and neither flag is set, both are set, or it cannot be resumed.
+        """
+        if resume and restart:
+            raise CheckpointError("--resume and --restart exclude each other")
+        ck = cls(path, context, key)
+        if restart:
+            ck.remove()
+        elif ck.exists():
+            n = len(ck.load()) if resume else _count_records(ck.path)
+            if not resume:
+                raise CheckpointError(f"{ck.path} holds {n} completed point(s) of a stopped run: continue it with "
+                                      "--resume, or discard them with --restart")
+            log.info("resuming from %s: %d completed point(s)", ck.path, n)
+        return ck
+
+    def __init__(self, path: str | os.PathLike, context: str, key: Callable[[Any], str] = repr):
+        from pathlib import Path
+
+        self.path = Path(path)
+        self.context = str(context)
+        self.key = key
+        self._fh = None
+
+    def exists(self) -> bool:
+        """True if the file exists (a run was stopped, or has not cleaned up yet)."""
+        return self.path.exists()
+
+    def load(self) -> dict[str, PointResult]:
+        """The stored points, key -> :class:`PointResult` ({} if there is no file).
+
+        Raises
+        ------
+        CheckpointError
+            The file is not a checkpoint, or was written with another ``context``.
+        """
+        if not self.path.exists():
+            return {}
+        done: dict[str, PointResult] = {}
+        with open(self.path, "rb") as fh:
+            try:
+                head = pickle.load(fh)
+            except Exception as e:  # noqa: BLE001 - empty, truncated or foreign file
+                raise CheckpointError(f"{self.path} is not a readable checkpoint ({_describe(e)}); "
+                                      "delete it to start the run afresh") from e
+            if not isinstance(head, dict) or head.get("format") != self.FORMAT:
+                raise CheckpointError(f"{self.path} is not an xh-dae checkpoint; delete it or choose another output")
+            if head.get("context") != self.context:
+                raise CheckpointError(f"{self.path} was written by another run ({head.get('context')!r}; this run: "
+                                      f"{self.context!r}); its points cannot be reused: start the run afresh")
+            while True:
+                try:
+                    k, res = pickle.load(fh)
+                except EOFError:
+                    break
+                except Exception as e:  # noqa: BLE001 - a record cut short by a kill
+                    log.warning("%s: ignoring a damaged last record (%s); that point runs again", self.path,
+                                _describe(e))
+                    break
+                done[k] = res
+        return done
+
+    def add(self, key: str, result: PointResult) -> None:
+        """Append one completed point (successful ones only) and sync it to disk."""
+        if not result.ok:
+            return
+        if self._fh is None:
+            new = not self.path.exists()
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "ab")
+            if new:
+                pickle.dump({"format": self.FORMAT, "context": self.context}, self._fh)
+        pickle.dump((key, result), self._fh)
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        """Close the file (kept on disk)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def remove(self) -> None:
+        """Close and delete the file: call once the run's outputs are written."""
+        self.close()
+        self.path.unlink(missing_ok=True)
+
+
+def _count_records(path) -> int:
+    """Records after the header of a checkpoint file, without checking its context."""
+    n = -1
+    with open(path, "rb") as fh:
+        while True:
+            try:
+                pickle.load(fh)
+            except Exception:  # noqa: BLE001 - EOF or a damaged last record
+                return max(n, 0)
+            n += 1
 
 
 def default_workers() -> int:
@@ -262,8 +410,8 @@ class PointRunner:
         with _dask_logging(_dask_log_level()):
             return dict(client.run(fn))
 
-    def map(self, fn: Callable, items: Iterable, progress: Callable[[int, int], None] | None = None
-            ) -> list[PointResult]:
+    def map(self, fn: Callable, items: Iterable, progress: Callable[[int, int], None] | None = None,
+            checkpoint: Checkpoint | None = None) -> list[PointResult]:
         """``fn(item)`` for every item; results in the order of ``items``.
 
         Parameters
@@ -274,7 +422,11 @@ class PointRunner:
             The inputs (each picklable).
         progress
             ``progress(done, total)`` after each completed point (e.g. a
-            :class:`~xh_dae.progress.ProgressBar`), or ``None``.
+            :class:`~xh_dae.progress.ProgressBar`), or ``None``. Points taken from the
+            checkpoint count as done from the start.
+        checkpoint
+            A :class:`Checkpoint`: its stored points are not run again, and every point
+            completed here is added to it. The caller removes it once its outputs are written.
 
         Returns
         -------
@@ -282,24 +434,48 @@ class PointRunner:
         """
         items = list(items)
         total = len(items)
+        out: list[PointResult | None] = [None] * total
+        if checkpoint is not None:
+            stored = checkpoint.load()
+            keys = [checkpoint.key(it) for it in items]
+            if len(set(keys)) != len(keys):
+                raise ValueError("the checkpoint key is not unique over the items")
+            for i, k in enumerate(keys):
+                out[i] = stored.get(k)
+            if stored:
+                log.info("%d of %d point(s) taken from the checkpoint %s", sum(r is not None for r in out), total,
+                         checkpoint.path)
+        todo = [i for i in range(total) if out[i] is None]
+        done0 = total - len(todo)
         if progress is not None:
-            progress(0, total)
-        if total == 0:
-            return []
-        if self.serial or (total == 1 and self._client is None and self.scheduler is None):
-            out = []
-            for i, item in enumerate(items):
-                out.append(call_point(fn, item))
-                if progress is not None:
-                    progress(i + 1, total)
-            return out
-        return self._map_dask(fn, items, progress)
+            progress(done0, total)
+        if not todo:
+            return out  # type: ignore[return-value]
 
-    def _map_dask(self, fn, items: Sequence, progress) -> list[PointResult]:
+        def finished(j: int, res: PointResult, done: int) -> None:
+            i = todo[j]
+            out[i] = res
+            if checkpoint is not None:
+                checkpoint.add(keys[i], res)
+            if progress is not None:
+                progress(done0 + done, total)
+
+        try:
+            sub = [items[i] for i in todo]
+            if self.serial or (len(sub) == 1 and self._client is None and self.scheduler is None):
+                for j, item in enumerate(sub):
+                    finished(j, call_point(fn, item), j + 1)
+            else:
+                self._map_dask(fn, sub, finished)
+        finally:
+            if checkpoint is not None:
+                checkpoint.close()
+        return out  # type: ignore[return-value]
+
+    def _map_dask(self, fn, items: Sequence, finished: Callable[[int, PointResult, int], None]) -> None:
         from distributed import as_completed  # lazy: dask loads only when a cluster is used
 
         client = self._connect(len(items))
-        out: list[PointResult | None] = [None] * len(items)
         with _dask_logging(_dask_log_level()):
             try:
                 futures = client.map(call_point, [fn] * len(items), items, pure=False)
@@ -312,26 +488,25 @@ class PointRunner:
                 for fut in as_completed(futures):
                     i = where[fut.key]
                     if fut.status == "finished":
-                        out[i] = fut.result()
+                        res = fut.result()
                     else:  # lost worker, cancelled, or an error outside fn (e.g. unpickling)
                         try:
                             exc = fut.exception()
                             err = _describe(exc) if exc is not None else f"task {fut.status}"
                         except Exception as e:  # noqa: BLE001 - cancelled futures raise here
                             err = _describe(e)
-                        out[i] = PointResult(False, None, err, float("nan"))
+                        res = PointResult(False, None, err, float("nan"))
                     fut.release()
                     done += 1
-                    if progress is not None:
-                        progress(done, len(items))
+                    finished(i, res, done)
             except BaseException:
                 client.cancel(futures)
                 raise
-        return out  # type: ignore[return-value]
 
 
 def run_points(fn: Callable, items: Iterable, workers: int | None = None, scheduler=None,
-               progress: Callable[[int, int], None] | None = None) -> list[PointResult]:
+               progress: Callable[[int, int], None] | None = None,
+               checkpoint: Checkpoint | None = None) -> list[PointResult]:
     """Map ``fn`` over ``items`` serially or on Dask, and return one :class:`PointResult` per item.
 
     Parameters
@@ -348,6 +523,8 @@ def run_points(fn: Callable, items: Iterable, workers: int | None = None, schedu
         overrides ``workers``.
     progress
         ``progress(done, total)`` callback, or ``None``.
+    checkpoint
+        A :class:`Checkpoint` to resume from and add to, or ``None``.
 
     Returns
     -------
@@ -361,4 +538,4 @@ def run_points(fn: Callable, items: Iterable, workers: int | None = None, schedu
     [1, 2, 3]
     """
     with PointRunner(workers, scheduler) as runner:
-        return runner.map(fn, items, progress)
+        return runner.map(fn, items, progress, checkpoint)
