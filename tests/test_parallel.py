@@ -249,3 +249,28 @@ def test_checkpoint_start_never_discards_a_stopped_run_silently(tmp_path):
     with pytest.raises(CheckpointError, match="another run"):
         Checkpoint.start(path, "d", resume=True)
     assert Checkpoint.start(path, "d", restart=True).load() == {} and not path.exists()
+
+
+def test_local_cluster_takes_a_free_port_when_8787_is_taken():
+    # a second cluster on the machine (another user's, another run) holds 8787: ours must start
+    # without Dask's "Port 8787 is already in use" warning, bound to the local interface only
+    import socket
+    import warnings
+
+    pytest.importorskip("distributed")
+    holder = socket.socket()
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:
+        pass  # something on this machine holds it already: the same situation
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", UserWarning)
+            with PointRunner(workers=2) as r:
+                assert [x.value for x in r.map(abs, [-1, -2])] == [1, 2]
+                addr = r._cluster.scheduler.http_server  # noqa: SLF001 - where the HTTP routes listen
+                ports = [s.getsockname() for s in addr._sockets.values()]
+        assert ports and all(host == "127.0.0.1" and port != 8787 for host, port in ports)
+    finally:
+        holder.close()

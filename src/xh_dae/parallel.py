@@ -356,9 +356,13 @@ class PointRunner:
             # Workers get this process's malloc behaviour instead; the thread pins (OMP_NUM_THREADS=1 ...) stay.
             env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                    if k != "MALLOC_TRIM_THRESHOLD_"}
+            # dashboard_address=None leaves the scheduler's HTTP server (health, metrics routes) on its
+            # default port 8787, so a second cluster on the machine warns "Port 8787 is already in use";
+            # a free local port instead (the dashboard itself stays off).
             with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
                 self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=level)
+                                             dashboard_address=None, silence_logs=level,
+                                             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
             self._client = Client(self._cluster)
             self._own_client = True
             log.info("started a local Dask cluster: %d worker processes x 1 thread (%.1f s)", n,
