@@ -29,7 +29,10 @@ Usage (from the repository root)::
 
     python estimation/recovery_study.py [--config estimation/config.toml] [--out reports/estimation]
                                         [--workers 2] [--truths N] [--noise LEVEL ...] [--report-only]
-                                        [--resume | --restart]
+                                        [--nuisances default|none] [--resume | --restart]
+
+``--nuisances none`` fits without the sensor bias and gain and the model nuisances (the
+config's ``fit_options``, recorded in ``summary.json``), to compare with runs of the issue-4 method.
 
 Every finished fit is also appended to ``OUT/recovery.ckpt`` (:mod:`study_run`) at once, so a
 stopped run loses no finished fit: ``--resume`` continues it, ``--restart`` discards it.
@@ -53,6 +56,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 import study_run  # noqa: E402 - the scripts' shared run helpers, beside this file
 from study_run import add_checkpoint_arguments, open_checkpoint  # noqa: E402
+
+#: ``--nuisances none``: fit() keywords that hold every nuisance but the phase (the issue-4 method's model)
+NO_NUISANCES = {"bias": False, "gain": False, "contact": []}
 NAMES = ("subsidence", "reciprocating_mass", "rod_bending_stiffness")
 LABELS = {"subsidence": "d", "reciprocating_mass": "m3", "rod_bending_stiffness": "E·I"}
 
@@ -107,7 +113,8 @@ def run_case(item: dict) -> dict:
     t0 = time.perf_counter()
     params, data = study_record(s, item["truth"], item["noise"], item["noise_seed"], item["phase"])
     t_fit = time.perf_counter()
-    result = fit(data, params, s["fit"], options=OptimiserOptions(ci=s.get("ci", "linear")))
+    result = fit(data, params, s["fit"], options=OptimiserOptions(ci=s.get("ci", "linear")),
+                 **s.get("fit_options", {}))
     row = {"truth_id": item["truth_id"], "noise": item["noise"], "converged": result.converged,
            "explains_data": result.explains_data,
            "identifiable": result.identifiable, "chi2_reduced": result.chi2_reduced,
@@ -198,8 +205,9 @@ def write_markdown(path: Path, stats: dict, cfg: dict, df: pd.DataFrame, meta: d
              f"{s['cycles']} revolutions at {s['rate_Hz']:g} Hz, channels a_y3 and a3, "
              f"{'with' if s['crank_angle'] else 'no'} crank-angle column (the phase is "
              f"{'known' if s['crank_angle'] else 'estimated'}), fitted from the default initial guess "
-             f"(d = 0.1 mm, m3 = 60 kg, E = 2.06e11 Pa) with the default options and **{s.get('ci', 'linear')}** 95 % "
-             "intervals. Truths uniform in the scaled "
+             f"(d = 0.1 mm, m3 = 60 kg, E = 2.06e11 Pa) with the default options"
+             f"{' and no nuisances but the phase (`--nuisances none`: ' + str(s['fit_options']) + ')' if s.get('fit_options') else ''}"
+             f" and **{s.get('ci', 'linear')}** 95 % intervals. Truths uniform in the scaled "
              f"coordinates on u ∈ [{s['margin']}, {1 - s['margin']}] of the bounds (d ∈ [0, 1] mm linear, "
              "m3 ∈ [20, 200] kg and E ∈ [1e11, 3e11] Pa logarithmic). Made by `python estimation/recovery_study.py` "
              f"({meta['wall_s'] / 60:.1f} min on {meta['workers']} Dask workers; config `estimation/config.toml`)."), "",
@@ -314,6 +322,9 @@ def main(argv=None) -> int:
                          "targets' level); the report covers the levels run")
     ap.add_argument("--report-only", action="store_true",
                     help="no fits: re-make summary.md/json and recovery.png from OUT/recovery.csv")
+    ap.add_argument("--nuisances", choices=("default", "none"), default="default",
+                    help="none: fit without the sensor bias and gain and the model nuisances (contact, crosshead "
+                         "mass), as the issue-4 method did (only the phase besides the fitted parameters)")
     add_checkpoint_arguments(ap, "recovery.ckpt")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
@@ -328,6 +339,8 @@ def main(argv=None) -> int:
             ap.error(f"--noise {unknown[0]:g} is not a noise level of {args.config} ({levels}); "
                      "pick from them (each level has its own noise seeds)")
         cfg["study"]["noise_levels_run"] = [x for x in levels if any(math.isclose(v, x) for v in args.noise)]
+    if args.nuisances == "none":
+        cfg["study"]["fit_options"] = dict(NO_NUISANCES)
     workers = args.workers if args.workers is not None else cfg["study"].get("workers", 2)
     from xh_dae.io import write_csv
     from xh_dae.parallel import run_points

@@ -50,3 +50,33 @@ def test_noise_selects_the_levels_and_keeps_their_seeds(rs, monkeypatch, tmp_pat
     assert [it["noise"] for it in items] == [0.05] * 3
     assert [it["noise_seed"] for it in items] == [base[it["truth_id"]] + i for it in items]
     assert not any(tmp_path.iterdir())
+
+
+def test_nuisances_none_reaches_the_fit(rs, monkeypatch, tmp_path):
+    # --nuisances none is recorded in the config the items carry, and run_case hands it to fit()
+    seen = {}
+
+    def fake_run_points(fn, items, workers=None, progress=None, checkpoint=None):
+        seen["items"] = list(items)
+        raise SystemExit(0)
+
+    import xh_dae.estimation
+    import xh_dae.parallel
+
+    monkeypatch.setattr(xh_dae.parallel, "run_points", fake_run_points)
+    with pytest.raises(SystemExit):
+        rs.main(["--noise", "0.05", "--truths", "1", "--nuisances", "none", "--out", str(tmp_path)])
+    item = seen["items"][0]
+    assert item["study"]["fit_options"] == {"bias": False, "gain": False, "contact": []}
+
+    class Stop(Exception):
+        pass
+
+    def fake_fit(data, params, names, **kw):
+        seen["kw"] = kw
+        raise Stop
+
+    monkeypatch.setattr(xh_dae.estimation, "fit", fake_fit)
+    with pytest.raises(Stop):
+        rs.run_case(item)
+    assert seen["kw"]["bias"] is False and seen["kw"]["gain"] is False and seen["kw"]["contact"] == []
