@@ -59,6 +59,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -143,8 +144,6 @@ class Checkpoint:
         return ck
 
     def __init__(self, path: str | os.PathLike, context: str, key: Callable[[Any], str] = repr):
-        from pathlib import Path
-
         self.path = Path(path)
         self.context = str(context)
         self.key = key
@@ -176,15 +175,7 @@ class Checkpoint:
             if head.get("context") != self.context:
                 raise CheckpointError(f"{self.path} was written by another run ({head.get('context')!r}; this run: "
                                       f"{self.context!r}); its points cannot be reused: start the run afresh")
-            while True:
-                try:
-                    k, res = pickle.load(fh)
-                except EOFError:
-                    break
-                except Exception as e:  # noqa: BLE001 - a record cut short by a kill
-                    log.warning("%s: ignoring a damaged last record (%s); that point runs again", self.path,
-                                _describe(e))
-                    break
+            for k, res in _records(fh, self.path):
                 done[k] = res
         return done
 
@@ -214,16 +205,27 @@ class Checkpoint:
         self.path.unlink(missing_ok=True)
 
 
+def _records(fh, path):
+    """The pickles of a checkpoint file from the current position, up to its end or to a record
+    cut short by a kill (logged; that point runs again)."""
+    while True:
+        try:
+            yield pickle.load(fh)
+        except EOFError:
+            return
+        except Exception as e:  # noqa: BLE001 - a record cut short by a kill
+            log.warning("%s: ignoring a damaged last record (%s); that point runs again", path, _describe(e))
+            return
+
+
 def _count_records(path) -> int:
     """Records after the header of a checkpoint file, without checking its context."""
-    n = -1
     with open(path, "rb") as fh:
-        while True:
-            try:
-                pickle.load(fh)
-            except Exception:  # noqa: BLE001 - EOF or a damaged last record
-                return max(n, 0)
-            n += 1
+        try:
+            pickle.load(fh)  # the header
+        except Exception:  # noqa: BLE001 - empty or foreign file
+            return 0
+        return sum(1 for _ in _records(fh, path))
 
 
 def default_workers() -> int:
