@@ -35,6 +35,15 @@ def test_rosenbrock_unbounded_reaches_the_minimum():
     np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-6)
     assert res.cost < 1e-12
     assert res.evaluations <= 300
+    assert res.converged  # a stop rule ended it, not the budget
+
+
+def test_a_budget_spent_before_the_minimum_is_not_converged():
+    """Rosenbrock from (−1.2, 1) needs dozens of steps (above); eight evaluations end far from the
+    minimum (cost 0 at (1, 1)), and the result says that the budget ended it."""
+    res = broyden_lm(rosenbrock, np.array([-1.2, 1.0]), *INF2, max_nfev=8, fd_step=1e-7, xtol=1e-13)
+    assert res.ok and res.evaluations <= 8
+    assert res.cost > 1e-3 and not res.converged
 
 
 def test_rosenbrock_with_an_active_bound():

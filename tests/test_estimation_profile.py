@@ -264,7 +264,27 @@ def test_refit_refreshes_a_stale_jacobian():
     stale = broyden_lm(g, x0, lo, hi, max_nfev=10, J0=Jt[:, free], atol=5e-4)
     fresh = broyden_lm(g, x0, lo, hi, max_nfev=10, J0=Jt[:, free], atol=5e-4, jacobian=fd, jacobian_cost=2)
     assert 2 * stale.cost > ref_ssq + 0.02  # what went wrong without the refresh
+    assert not stale.converged  # ... and the re-fit says that its budget, not a stop rule, ended it
     assert 2 * fresh.cost == pytest.approx(ref_ssq, abs=2e-3) and fresh.evaluations <= 10
+    assert fresh.converged
+
+
+def test_an_end_bounded_by_a_capped_refit_is_not_trusted(curved):
+    """Re-fits capped at two evaluations stop above the conditional minimum on the curved model
+    (the previous test): an end whose bounding point is such a re-fit is flagged and the interval
+    rejected (the optimiser then reports the linearised one); with the default budget no end
+    of this model is capped (the intervals match the brute-force profile, above)."""
+    res, u_hat, J, s2, _, _ = curved
+    fun = lambda u: (res(u), True)  # noqa: E731
+    capped = profile_intervals(fun, u_hat, J, [slice(0, T.size)], [s2], [0, 1, 2], *UNBOUNDED3,
+                               options=ProfileOptions(inner_max_evaluations=2, recentre=False))
+    flagged = [pr for pr in capped.values() if pr.lower.capped or pr.upper.capped]
+    assert flagged
+    for pr in flagged:
+        assert any("evaluation cap" in m for m in pr.issues(u_hat[pr.index], 0.25))
+    default = profile_intervals(fun, u_hat, J, [slice(0, T.size)], [s2], [0, 1, 2], *UNBOUNDED3)
+    assert not any(pr.lower.capped or pr.upper.capped for pr in default.values())
+    assert all(not pr.issues(u_hat[pr.index], 0.25) for pr in default.values())
 
 
 # ---------------------------------------------------------------------- the trial-value rule alone

@@ -80,8 +80,9 @@ def test_walk_ends_at_the_lowest_minimum_of_the_row(pvec, k0):
     assert len(moves) == abs(k0)
     # the way back is never retried: at most one wrong-direction try (first try upwards from below
     # needs none; from above, ×1.25 is tried first and is higher) and the overshoot at the end,
-    # two points (WalkOptions.reach 2: the next one is tried when the nearer one is higher)
-    assert len(rep["steps"]) <= abs(k0) + 3
+    # three points (WalkOptions.exponents 1, ½, 2: the next one is tried when the nearer ones are
+    # no lower; the half step goes back to the same minimum of this row)
+    assert len(rep["steps"]) <= abs(k0) + 4
     assert rep["simulations"] == 10 * (len(rep["steps"]) + len(moves))
 
 
@@ -89,10 +90,12 @@ def test_a_minimum_whose_neighbours_are_higher_holds(pvec):
     p = Rippled(pvec)
     res, rep = walk(p, p.local, _at(pvec, 0))
     assert rep["held"] and not rep["moved"]
-    # both neighbours, then the next points each way (reach 2), all higher
-    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, 1.5625, 0.64]
+    # both neighbours, then the half steps and the next points each way (exponents 1, ½, 2), all
+    # no lower (the half steps return to the start's minimum)
+    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, round(1.25 ** 0.5, 6),
+                                                              round(1.25 ** -0.5, 6), 1.5625, 0.64]
     assert np.array_equal(res.x, _at(pvec, 0).x)
-    _, rep = walk(p, p.local, _at(pvec, 0), WalkOptions(reach=1))
+    _, rep = walk(p, p.local, _at(pvec, 0), WalkOptions(exponents=(1.0,)))
     assert rep["held"] and [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8]
 
 
@@ -112,11 +115,13 @@ def test_the_next_valley_point_is_tried_when_the_nearer_one_is_higher(pvec):
     res, rep = walk(p, p.local, _at(pvec, -1))
     assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(1.0, abs=1e-9)
     assert rep["held"] and rep["moves"] == 1
-    # both ±1, then both ±2 (k = 1 lower); from k = 1 onwards: k = 2 and k = 3 higher (the way
+    # both ±1, ±½ (the stand-in fit goes to k = 0 and −2, higher), then both ±2 (k = 1 lower);
+    # from k = 1 onwards: k = 2, the half step (to k = 2 again) and k = 3, all higher (the way
     # back is not retried)
-    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, 1.5625, 0.64, 1.25, 1.5625]
-    # with a reach of one the start holds: the shape that accepted a wrong basin
-    res, rep = walk(p, p.local, _at(pvec, -1), WalkOptions(reach=1))
+    h, hi = round(1.25 ** 0.5, 6), round(1.25 ** -0.5, 6)
+    assert [round(s["factor"], 6) for s in rep["steps"]] == [1.25, 0.8, h, hi, 1.5625, 0.64, 1.25, h, 1.5625]
+    # with the next point only the start holds: the shape that accepted a wrong basin
+    res, rep = walk(p, p.local, _at(pvec, -1), WalkOptions(exponents=(1.0,)))
     assert rep["held"] and not rep["moved"]
 
 

@@ -44,7 +44,9 @@ Conventions (one for every caller):
   achieved less than :math:`\tau` while the model had predicted less than :math:`10\tau` (it
   agrees that little is left), with :math:`\tau` = ``atol`` + ``rtol`` · c. The initialisation
   asks a relative decrease (``rtol``: its feature costs have no natural scale), the profile an
-  absolute one (``atol``: its ends move by ``atol``/q of a half-width).
+  absolute one (``atol``: its ends move by ``atol``/q of a half-width). :attr:`LMResult.converged`
+  says whether a stop rule ended the iteration or the budget did (then the cost may still be
+  well above the minimum: the profile does not trust an end that rests on such a point).
 """
 
 from __future__ import annotations
@@ -138,6 +140,7 @@ class LMResult:
     ok: bool  # the residual could be evaluated at x
     evaluations: int  # of ``fun``, a Jacobian counted at its cost
     jac: np.ndarray  # the (updated) Jacobian at the end
+    converged: bool = True  # a stop rule ended it, not the evaluation budget
 
 
 def _solve(J: np.ndarray, f: np.ndarray, lam: float) -> np.ndarray:
@@ -220,8 +223,9 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         fresh = False
     c = 0.5 * float(f @ f)
     if x.size == 0 or not ok:
-        return LMResult(x, f, c, ok, nfev, J)
+        return LMResult(x, f, c, ok, nfev, J, converged=x.size == 0)
     lam = LAMBDA0
+    converged = False
     while nfev < max_nfev:
         x_new = np.clip(x + _step(J, f, lam, x, lo, hi), lo, hi)
         dx = x_new - x
@@ -229,13 +233,16 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         pred = c - 0.5 * float(lin @ lin)
         tau = atol + rtol * c
         if not np.any(dx) or np.max(np.abs(dx)) <= xtol:
+            converged = True
             break
         if pred <= 0:  # clipping spoilt the step: a shorter one, without an evaluation
             lam *= LAMBDA_UP
             if lam > LAMBDA_MAX:
+                converged = True
                 break
             continue
         if pred < tau:
+            converged = True
             break
         f_new, ok_new = fun(x_new)
         nfev += 1
@@ -251,6 +258,7 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
             lam = max(lam / LAMBDA_DOWN, LAMBDA_MIN)
             fresh = False
             if gain < tau and pred < 10 * tau:
+                converged = True
                 break
         elif jacobian is not None and not fresh and nfev + cost_j < max_nfev:
             J = np.array(jacobian(x, f), dtype=float, copy=True)  # a stale Jacobian: recompute it here
@@ -259,4 +267,4 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         else:
             J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
             lam *= LAMBDA_UP
-    return LMResult(x, f, c, True, nfev, J)
+    return LMResult(x, f, c, True, nfev, J, converged)

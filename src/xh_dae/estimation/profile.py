@@ -61,7 +61,10 @@ Algorithm (per parameter and side).
   the Gauss–Newton model, or achieved by a step the model agreed with — is below ``inner_tol``
   (1e-2 against the threshold 3.84: the end moves by about ``inner_tol``/(2q) ≈ 0.1 % of the
   half-width; the LM's cost is ½ Σ r̃², so its tolerance is ``inner_tol``/2) or after
-  ``inner_max_evaluations`` evaluations.
+  ``inner_max_evaluations`` evaluations. A re-fit stopped by that cap may lie above the
+  conditional minimum — along a flat, curved valley of the nuisances far above it — and so put
+  the end too close to the estimate: an end whose bounding point (the nearest at or beyond the
+  threshold) is such a re-fit is marked ``capped`` and the interval is not trusted (below).
 * Centre. With ``recentre`` the fit's optimum is first re-minimised over all coordinates the
   same way (the fit stops at ``xtol``/``ftol``, and the profile's simulations may use a
   tighter tolerance than the fit's, ``rtol``: the minimum moves slightly).
@@ -79,7 +82,7 @@ Algorithm (per parameter and side).
   are then relative to the old minimum, so :meth:`ProfileInterval.issues` rejects all the
   intervals when the profiles went below the centre by more than ``rebase_limit`` (0.25: the
   ends would be off by about 0.25/(2q) ≈ 3 % of the half-width), and an interval with an
-  unresolved (bracketed but not converged) end or one that misses the estimate; the optimiser
+  unresolved (bracketed but not converged) or capped end or one that misses the estimate; the optimiser
   then reports the linearised interval with the reason. The profiles stop as soon as the
   decrease exceeds ``rebase_limit``, and the lowest re-fitted point (all coordinates) is
   returned as :attr:`ProfileInterval.lowest_u`: the optimiser continues its fit from there
@@ -166,6 +169,7 @@ class ProfileEnd:
     open: bool
     converged: bool
     points: list = field(default_factory=list)  # [(u_i, delta)] of the profile points, in order
+    capped: bool = False  # the re-fit that put the end here stopped at its evaluation cap
 
 
 @dataclass
@@ -202,6 +206,9 @@ class ProfileInterval:
         for end, side in ((self.lower, "lower"), (self.upper, "upper")):
             if not end.converged and not end.open:
                 out.append(f"its {side} end was not resolved")
+            elif end.capped:
+                out.append(f"its {side} end rests on a re-fit stopped by its evaluation cap (the profile may lie "
+                           "above its minimum there: an interval too narrow)")
         if not self.lower.u <= estimate_u <= self.upper.u:
             out.append("it does not contain the estimate")
         return out
@@ -213,6 +220,7 @@ class ProfileInterval:
     def to_dict(self) -> dict:
         return {"u": [self.lower.u, self.upper.u], "open": [self.lower.open, self.upper.open],
                 "converged": [self.lower.converged, self.upper.converged],
+                "capped": [self.lower.capped, self.upper.capped],
                 "profile_points_u_delta": {"lower": self.lower.points, "upper": self.upper.points},
                 "evaluations": self.evaluations, "wall_s": self.wall_s,
                 "below_fit_minimum_by": self.rebased, "centre_u": self.centre, "centre_shift_u": self.centre_shift,
@@ -332,6 +340,7 @@ class ProfilePoint:
     v: float
     ssq: float
     x: np.ndarray
+    converged: bool = True  # the re-fit met its stop rule (not the evaluation cap)
 
 
 class ProfileRun:
@@ -476,7 +485,7 @@ class ProfileWalk:
             return ProfilePoint(v, math.inf, res.x), res.jac
         ssq = 2 * res.cost
         self.run.note(ssq, self.full(v, res.x), self.i, v)
-        return ProfilePoint(v, ssq, res.x), res.jac
+        return ProfilePoint(v, ssq, res.x, res.converged), res.jac
 
     def _roots(self, pts) -> list[SignedRoot]:
         return [SignedRoot(pt.v, self.run.h(pt.ssq)) for pt in pts]
@@ -523,6 +532,10 @@ class ProfileWalk:
             log.warning("profile of coordinate %d did not resolve its %s end in %d points", i,
                         "lower" if direction < 0 else "upper", o.max_points)
         end.points = [(float(pt.v), float(pt.ssq - run.base)) for pt in mine]
+        if not end.open:  # the point that bounds the end: the nearest at or beyond the threshold
+            beyond = [pt for pt in mine if run.h(pt.ssq) >= (1.0 - o.tol) * t and math.isfinite(pt.ssq)]
+            if beyond:
+                end.capped = not min(beyond, key=lambda pt: abs(pt.v - self.estimate)).converged
         return end
 
 

@@ -15,9 +15,10 @@ fit starts from each neighbouring valley point: E·I multiplied or divided by ``
 or multiplied by it (the preload kept), all other parameters as fitted. The lower of the two, if
 lower than the minimum, becomes the minimum, and the walk goes on in its direction (both are
 tried: a start between two basins can have a lower neighbour on each side, and the first one
-tried may lead away from the truth). Where neither is lower the next valley points
-(``ratio``², :attr:`WalkOptions.reach`) are tried, since the row is not monotone. A minimum that
-no neighbour within that reach undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
+tried may lead away from the truth). Where neither is lower the other valley points of
+:attr:`WalkOptions.exponents` are tried (``ratio`` to the powers ½ and 2), since the spacing of
+the row differs between records and the row is not monotone. A minimum that no neighbour among
+them undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
 minimum that explains the data. The neighbours' fits are capped
 at ``evaluations`` least-squares evaluations (a wrong basin need not be fitted to the end); one
 that ends lower is continued to convergence.
@@ -47,23 +48,29 @@ class WalkOptions:
     minima, module doc); ``max_steps`` bounds the moves; ``evaluations`` caps a neighbour's fit;
     ``same`` is the relative cost difference below which a neighbour is no lower (the fits'
     ``ftol`` is 1e-6, and a neighbour that returns to the same minimum differs by less);
-    ``reach`` is how many valley points each way are tried before a minimum holds: the row is
-    not monotone (a one-revolution record of the default machine, d 0.3 mm: its minimum at
-    E·I × 0.61 of the truth, reduced χ² 16, had a higher neighbour at × 1.25 and the truth at
-    × 1.25²), so the next point is tried only when the nearer one is no lower.
+    ``exponents`` are the powers of ``ratio``, in the order tried, of the valley points each way
+    before a minimum holds. The row is not monotone (a wrong minimum can have a higher neighbour at
+    × 1.25 and the truth at × 1.25²) and its spacing differs between records (minima × 1.08
+    apart, where × 1.25 jumps over the truth's basin and × 1.25^½ lands in it).
+    A further point is tried only when the nearer ones are no lower
+    (reports/estimation/mismatch/discussion.md).
     """
 
     ratio: float = 1.25
     max_steps: int = 6
     evaluations: int = 12
     same: float = 2e-3
-    reach: int = 2
+    exponents: tuple[float, ...] = (1.0, 0.5, 2.0)
 
     def validate(self) -> None:
         if not self.ratio > 1.0:
             raise UsageError(f"valley ratio {self.ratio} must be > 1", "e.g. 1.25")
-        if self.max_steps < 0 or self.evaluations < 2 or self.reach < 1:
-            raise UsageError("valley max_steps must be >= 0, evaluations >= 2 and reach >= 1", "e.g. 6, 12 and 2")
+        if self.max_steps < 0 or self.evaluations < 2:
+            raise UsageError("valley max_steps must be >= 0 and evaluations >= 2", "e.g. 6 and 12")
+        self.exponents = tuple(float(k) for k in self.exponents)
+        if not self.exponents or not all(k > 0 for k in self.exponents):
+            raise UsageError(f"valley exponents {self.exponents} must be positive and at least one",
+                             "e.g. (1.0, 0.5, 2.0)")
 
 
 def applicable(pvec) -> bool:
@@ -149,9 +156,9 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
 
     # both neighbours of the start: the lower one sets the direction (a start between two basins
     # may have a lower neighbour on each side; the greedy first one can lead away from the truth)
-    # (the next valley point each way only when the nearer ones are no lower: the row is not monotone)
+    # (the further valley points each way only when the nearer ones are no lower: the row is not monotone)
     found = []
-    for k in range(1, o.reach + 1):
+    for k in o.exponents:
         for sign in (1, -1):
             got = attempt(o.ratio ** (sign * k))
             if got is not None:
@@ -168,7 +175,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
-        for k in range(1, o.reach + 1):  # on in this direction; the way back is known higher
+        for k in o.exponents:  # on in this direction; the way back is known higher
             got = attempt(o.ratio ** (direction * k))
             if got is not None:
                 break
