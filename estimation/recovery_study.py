@@ -164,8 +164,10 @@ def statistics(df: pd.DataFrame, cfg: dict) -> dict:
                  "explains_data": int(ok["explains_data"].sum()) if "explains_data" in ok else None}
         prof = ok[ok["profile_simulations"] > 0] if "profile_simulations" in ok else ok.iloc[:0]
         entry["profiled_fits"] = len(prof)
-        entry["profile_not_used"] = (int((prof["profile_not_used"].fillna("").astype(str) != "").sum())
-                                     if "profile_not_used" in prof else 0)
+        entry["profile_not_used"] = 0
+        if "profile_not_used" in prof:  # the reason, empty (NaN when the column has none) where it was used
+            notes = prof["profile_not_used"]
+            entry["profile_not_used"] = int((notes.notna() & (notes.astype(str) != "")).sum())
         entry["median_profile_simulations"] = float(prof["profile_simulations"].median()) if len(prof) else float("nan")
         entry["median_profile_s"] = float(prof["profile_s"].median()) if len(prof) else float("nan")
         if "restarts" in ok:  # fits continued from a lower point the profile found (OptimiserOptions.max_restarts)
@@ -210,7 +212,8 @@ def write_markdown(path: Path, stats: dict, cfg: dict, df: pd.DataFrame, meta: d
              f" and **{s.get('ci', 'linear')}** 95 % intervals. Truths uniform in the scaled "
              f"coordinates on u ∈ [{s['margin']}, {1 - s['margin']}] of the bounds (d ∈ [0, 1] mm linear, "
              "m3 ∈ [20, 200] kg and E ∈ [1e11, 3e11] Pa logarithmic). Made by `python estimation/recovery_study.py` "
-             f"({meta['wall_s'] / 60:.1f} min on {meta['workers']} Dask workers; config `estimation/config.toml`)."), "",
+             f"({meta['wall_s'] / 60:.1f} min on {meta['workers']} Dask worker(s)"
+             + (f"; config `{meta['config']}`" if meta.get("config") else "") + ")."), "",
              ("Errors e = estimate − truth over the fits; bias = mean(e), RMSE = sqrt(mean(e²)), relative to the "
              "truth; coverage = number of fits whose reported 95 % interval contains the truth (profile intervals "
              "for converged fits when `ci = \"profile\"`; a fit that is not converged, e.g. reduced χ² above "
@@ -245,7 +248,8 @@ def write_markdown(path: Path, stats: dict, cfg: dict, df: pd.DataFrame, meta: d
                          f"{'met' if ok_acc and ok_cov else 'MISSED'}")
     lines += ["", "## Fits", "",
               (f"Median wall time per fit {np.median(df['fit_wall_s']):.1f} s (max {df['fit_wall_s'].max():.0f} s, "
-              f"two fits at a time on 2 shared cores); {int((df['starts'] > 1).sum())} of {len(df)} fits needed more "
+              f"{meta['workers']} fit(s) at a time on 2 shared cores); {int((df['starts'] > 1).sum())} of {len(df)} "
+              "fits needed more "
               "than one start (a second start of the fast pass or the thorough pass).")]
     for noise, e in stats.items():
         if e.get("profiled_fits"):
@@ -352,8 +356,9 @@ def main(argv=None) -> int:
         with open(out / "summary.json", encoding="utf-8") as fh:
             saved = json.load(fh)
         meta = saved["run"]
-        if "noise_levels_run" in saved.get("config", {}).get("study", {}):
-            cfg["study"]["noise_levels_run"] = saved["config"]["study"]["noise_levels_run"]
+        for key in ("noise_levels_run", "fit_options"):  # what the run's options changed in its config
+            if key in saved.get("config", {}).get("study", {}):
+                cfg["study"][key] = saved["config"]["study"][key]
         _report(df, cfg, out, meta)
         return 0
     cases = draw_truths(cfg)
@@ -384,9 +389,18 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "recovery.csv", df)
     _report(df, cfg, out, {"wall_s": wall, "workers": workers, "fits": len(items), "fits_from_checkpoint": resumed,
-                           "commit": commit, "finished": time.strftime("%Y-%m-%d %H:%M")})
+                           "commit": commit, "finished": time.strftime("%Y-%m-%d %H:%M"),
+                           "config": _relative(Path(args.config))})
     ck.remove()  # the outputs hold every fit now
     return 0
+
+
+def _relative(path: Path) -> str:
+    """``path`` relative to the repository root where it lies inside it (for the report's text)."""
+    try:
+        return path.resolve().relative_to(HERE.parent.resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def _report(df: pd.DataFrame, cfg: dict, out: Path, meta: dict) -> None:

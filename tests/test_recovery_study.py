@@ -80,3 +80,28 @@ def test_nuisances_none_reaches_the_fit(rs, monkeypatch, tmp_path):
     with pytest.raises(Stop):
         rs.run_case(item)
     assert seen["kw"]["bias"] is False and seen["kw"]["gain"] is False and seen["kw"]["contact"] == []
+
+
+def test_report_states_the_run_as_it_was(rs, tmp_path):
+    """The report's text takes the worker count and the run's options from the run's record: the
+    committed no-nuisance hold-out ran on one worker with ``--nuisances none`` (its summary.json),
+    so it must not say "two fits at a time" nor lose the option; rebuilt with ``--report-only``
+    from copies of its files."""
+    import json
+    import shutil
+
+    src = ROOT / "reports" / "estimation" / "holdout_no_nuisances"
+    for name in ("recovery.csv", "summary.json"):
+        shutil.copy(src / name, tmp_path / name)
+    with open(src / "summary.json", encoding="utf-8") as fh:
+        workers = json.load(fh)["run"]["workers"]
+    assert workers == 1
+    assert rs.main(["--report-only", "--config", str(ROOT / "estimation" / "holdout.toml"),
+                    "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    assert "1 fit(s) at a time" in text and "two fits at a time" not in text
+    assert "on 1 Dask worker(s)" in text
+    # the run's --nuisances none is in its summary.json's config, not in holdout.toml: kept
+    assert "`--nuisances none`" in text
+    with open(tmp_path / "summary.json", encoding="utf-8") as fh:
+        assert json.load(fh)["config"]["study"]["fit_options"] == {"bias": False, "gain": False, "contact": []}
