@@ -155,3 +155,60 @@ def test_batch_on_an_existing_cluster_via_scheduler_address(fleet, tmp_path, cap
     assert fit_main(["--batch", str(fleet / "bad_*.csv"), "--out", str(tmp_path / "p"), "--scheduler",
                      "tcp://127.0.0.1:9", "-q"]) == 2  # nothing listens there: a usage error
     assert "--scheduler" in capsys.readouterr().err
+
+
+def test_a_stopped_batch_resumes_with_only_the_unfinished_files(fleet, tmp_path, capsys, monkeypatch):
+    """The resume logic with a stand-in fit (the fits themselves are the tests above): a batch
+    interrupted at its third file keeps its two finished fits in OUT/fleet.ckpt; a plain rerun is
+    refused (exit 2, naming both flags); ``--resume`` fits only the other two files, writes all four
+    rows and removes the checkpoint; another configuration is refused; ``--restart`` fits all."""
+    from pathlib import Path
+
+    import xh_dae.estimation.batch as batch
+
+    calls, stop = [], {"at": 3}
+
+    def stand_in(task):
+        _, item = task
+        calls.append(Path(item.path).name)
+        if len(calls) == stop["at"]:
+            raise KeyboardInterrupt  # the user's Ctrl-C (or a kill) during the third fit
+        return {"row": batch._row(item, "bad data", "stand-in fit"), "summary": None, "png": None}
+
+    monkeypatch.setattr(batch, "fit_file", stand_in)
+    out = tmp_path / "fleet_out"
+    cmd = ["--batch", str(fleet / "*.csv"), "--out", str(out), "--workers", "0", "-q", "--no-plots"]
+    assert fit_main(cmd) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert (out / batch.CHECKPOINT).exists() and not (out / "fleet.csv").exists()
+    first = calls[:2]
+    # a plain rerun would discard the two fits: refused, nothing fitted
+    calls.clear()
+    assert fit_main(cmd) == 2
+    err = capsys.readouterr().err
+    assert "2 completed point(s)" in err and "--resume" in err and "--restart" in err and not calls
+    # --resume: only the two other files, on another number of workers (not part of the context)
+    stop["at"] = 0
+    assert fit_main(cmd[:4] + ["--workers", "1", "-q", "--no-plots", "--resume"]) == 1
+    assert sorted(calls) == sorted(set(p.name for p in fleet.glob("*.csv")) - set(first))
+    rows = json.loads((out / "fleet.json").read_text())["rows"]
+    assert [r["index"] for r in rows] == [0, 1, 2, 3] and all(r["error"] == "stand-in fit" for r in rows)
+    assert len(_fleet_csv(out)) == 4 and not (out / batch.CHECKPOINT).exists()
+    # a stopped batch of one configuration is not resumed with another
+    calls.clear()
+    stop["at"] = 2
+    out2 = tmp_path / "fleet_out2"
+    cmd2 = cmd[:3] + [str(out2)] + cmd[4:]
+    assert fit_main(cmd2) == 130
+    capsys.readouterr()
+    stop["at"] = 0
+    assert fit_main(cmd2 + ["--rtol", "1e-7", "--resume"]) == 2
+    assert "written by another run" in capsys.readouterr().err
+    calls.clear()
+    assert fit_main(cmd2 + ["--restart"]) == 1
+    assert len(calls) == 4 and not (out2 / batch.CHECKPOINT).exists()
+    # the flags belong to a batch with an output directory
+    assert fit_main([str(fleet / "good_a.csv"), "--resume"]) == 2
+    assert "--resume applies to --batch with --out DIR" in capsys.readouterr().err
+    assert fit_main(cmd2 + ["--resume", "--restart"]) == 2
+    assert "exclude each other" in capsys.readouterr().err

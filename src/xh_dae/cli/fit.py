@@ -49,8 +49,12 @@ processes, default one per CPU, ``0``/``1`` serially; ``--scheduler ADDRESS`` an
 cluster), with a progress bar on stderr. A bad file does not stop the batch. Writes
 ``fleet.csv`` (one row per file: status, estimates, standard errors, intervals, χ², wall time,
 error), ``fleet.png`` (d with its interval per file), ``fleet.json`` and ``<file>/fit.json``
-(``fit.png``). Exit codes of a batch: 0 every file converged and identifiable, 1 any file
-did not (not converged, unidentifiable, bad data, solver failure, failed task), 2 usage,
+(``fit.png``). With ``--out`` every finished fit is kept in ``OUT/fleet.ckpt`` until the outputs
+are written: ``--resume`` continues a stopped batch (only the files not fitted yet, same
+configuration), ``--restart`` discards its fits, and a plain rerun over it is refused (exit 2).
+Exit codes of a batch: 0 every file converged and identifiable, 1 any file
+did not (not converged, unidentifiable, bad data, solver failure, failed task), 2 usage (also a
+stopped batch's checkpoint without ``--resume``/``--restart``, or one of another configuration),
 3 no file matches the pattern.
 """
 
@@ -83,6 +87,11 @@ def build_parser():
                         "'data/fleet/*.csv'; writes fleet.csv, fleet.png, fleet.json and one folder per file")
     b.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="with --batch: run the fits on an existing Dask cluster (tcp://host:8786)")
+    b.add_argument("--resume", action="store_true",
+                   help="with --batch --out DIR: continue a stopped batch from DIR/fleet.ckpt (the fits it "
+                        "finished are kept; only the other files are fitted)")
+    b.add_argument("--restart", action="store_true",
+                   help="with --batch --out DIR: discard a stopped batch's DIR/fleet.ckpt and fit every file")
     common.add_parameter_options(p)
     common.add_output_options(p)
     g = common.add_record_column_options(p)
@@ -285,6 +294,13 @@ def _run(args) -> int:
         raise UsageError("no data file given", "xh-fit FILE.csv, or xh-fit --batch 'DIR/*.csv' for many files")
     if args.batch is not None and args.spread:
         raise UsageError("--spread applies to a single file", "fit the file on its own: xh-fit FILE.csv --spread N")
+    if args.resume and args.restart:
+        raise UsageError("--resume and --restart exclude each other",
+                         "--resume keeps a stopped batch's fits, --restart discards them: give one")
+    if (args.resume or args.restart) and (args.batch is None or args.out is None):
+        raise UsageError(f"{'--resume' if args.resume else '--restart'} applies to --batch with --out DIR",
+                         "give the stopped batch's command again with --resume, e.g. "
+                         "xh-fit --batch 'DIR/*.csv' --out FLEET --resume")
     if args.scheduler is not None and args.batch is None:
         raise UsageError("--scheduler applies to --batch only",
                          "a single fit runs in this process (--workers N spreads its finite differences)")
@@ -403,7 +419,7 @@ def _run_batch(args) -> int:
     from pathlib import Path
 
     from ..errors import DataError
-    from ..estimation.batch import BatchSettings, find_files, read_items, run_batch, write_batch
+    from ..estimation.batch import BatchSettings, batch_checkpoint, find_files, read_items, run_batch, write_batch
     from ..estimation.dataset import parse_channel_map
     from ..io import prepare_output_dir
     from ..progress import ProgressBar
@@ -438,6 +454,15 @@ def _run_batch(args) -> int:
         use=use, plots=not args.no_plots, log_level=logging.DEBUG if verbose else logging.WARNING,
         revolutions=args.revolutions, start_revolution=args.start_revolution,
         configuration=_configuration(args, params, names, bounds))
+    checkpoint = None
+    if out_given is not None:  # every finished fit kept until the outputs are written (module doc)
+        from ..parallel import CheckpointError
+
+        try:
+            checkpoint = batch_checkpoint(out, settings, resume=args.resume, restart=args.restart)
+        except CheckpointError as e:
+            raise UsageError(str(e), "--resume keeps the stopped batch's fits (same options); --restart discards "
+                             "them") from None
     items = read_items(files)
     log.info("%d file(s) match %r; fitting on %s", len(items), args.batch,
              args.scheduler or ("this process" if args.workers is not None and args.workers <= 1 else
@@ -445,7 +470,7 @@ def _run_batch(args) -> int:
     with ProgressBar("xh-fit batch", len(items)) as bar:
         try:
             batch = run_batch(items, settings, workers=args.workers, scheduler=args.scheduler, progress=bar,
-                              pattern=args.batch)
+                              pattern=args.batch, checkpoint=checkpoint)
         except ConnectionError as e:
             raise UsageError(str(e), "check --scheduler ADDRESS (tcp://host:port), or leave it out") from None
     extra = {"command": " ".join(["xh-fit", *(sys.argv[1:] if args.argv is None else args.argv)]),
@@ -453,6 +478,8 @@ def _run_batch(args) -> int:
              "total_wall_time_s": time.perf_counter() - t_start, "versions": common.version_string()}
     fleet = write_batch(batch, out, extra)
     _report(args, fleet, _fleet_text(batch), out)
+    if checkpoint is not None:
+        checkpoint.remove()  # the outputs hold every fit now
     return batch.exit_code
 
 

@@ -39,6 +39,15 @@ Outputs in the batch's output directory (:func:`write_batch`):
 * ``<file stem>/fit.json`` (and ``fit.png``) per file with an estimate, as a single ``xh-fit``
   run writes them;
 * ``fleet.json`` — the summary: pattern, counts per status, where it ran, wall time, the rows.
+
+Resume. A batch with an output directory keeps every finished fit in ``OUT/fleet.ckpt``
+(:func:`batch_checkpoint`, a :class:`~xh_dae.parallel.Checkpoint`: flushed and fsync-ed per fit)
+until its outputs are written, so a batch stopped by a kill, a reboot or a lost cluster loses no
+finished fit. The fits are matched by file name *and* SHA-256 (a changed file is fitted again),
+and the file is tied to the package version and the batch's resolved configuration (another
+configuration's fits are refused, never mixed). ``--resume`` fits only the files not in it;
+``--restart`` discards it; a plain rerun over it is refused, so no finished fit is lost by
+mistake.
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ import copy
 import glob
 import hashlib
 import io
+import json
 import logging
 import math
 import os
@@ -64,7 +74,7 @@ import pandas as pd
 from .._version import __version__, version_string
 from ..errors import EXIT_NOT_CONVERGED, EXIT_OK, DataError, SolverError, XhError
 from ..io import save_figure, write_csv, write_json
-from ..parallel import PointRunner
+from ..parallel import Checkpoint, PointRunner
 from ..physics.kinematics import crank_speed
 from ..plotting.fit import plot_fit, plot_fleet
 from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
@@ -306,17 +316,50 @@ class BatchResult:
         return EXIT_OK if self.all_ok else EXIT_NOT_CONVERGED
 
 
+#: the checkpoint's name in the batch's output directory (module doc, "Resume")
+CHECKPOINT = "fleet.ckpt"
+
+
+def _task_key(task: tuple[BatchSettings, FileItem]) -> str:
+    """A fit's checkpoint key: the file as matched and its SHA-256 (a changed file is fitted again)."""
+    return f"{task[1].path}|{task[1].sha256}"
+
+
+def batch_checkpoint(out: Path, settings: BatchSettings, resume: bool = False, restart: bool = False) -> Checkpoint:
+    """The checkpoint of a batch writing to ``out`` (module doc, "Resume").
+
+    Its context is the package version and a hash of ``settings.configuration`` without
+    ``workers`` (serial and parallel fits give the same numbers, so a batch may resume on another
+    number of workers).
+
+    Raises
+    ------
+    xh_dae.parallel.CheckpointError
+        A stopped batch's checkpoint exists and neither ``resume`` nor ``restart`` is set, both
+        are, or it belongs to another version or configuration.
+    """
+    cfg = {k: v for k, v in settings.configuration.items() if k != "workers"}
+    text = json.dumps(cfg, sort_keys=True, default=str)
+    context = f"xh-dae {__version__} configuration {hashlib.sha256(text.encode()).hexdigest()[:16]}"
+    return Checkpoint.start(Path(out) / CHECKPOINT, context, key=_task_key, resume=resume, restart=restart)
+
+
 def run_batch(items: Sequence[FileItem], settings: BatchSettings, workers: int | None = None, scheduler=None,
-              progress: Callable[[int, int], None] | None = None, pattern: str = "") -> BatchResult:
-    """Fit every file of ``items`` (serially or on Dask, see :class:`~xh_dae.parallel.PointRunner`)."""
+              progress: Callable[[int, int], None] | None = None, pattern: str = "",
+              checkpoint: Checkpoint | None = None) -> BatchResult:
+    """Fit every file of ``items`` (serially or on Dask, see :class:`~xh_dae.parallel.PointRunner`);
+    ``checkpoint`` (:func:`batch_checkpoint`): skip the fits it holds and add every new one."""
     t0 = time.perf_counter()
     with PointRunner(workers=workers, scheduler=scheduler) as runner:
-        results = runner.map(fit_file, [(settings, it) for it in items], progress=progress)
+        results = runner.map(fit_file, [(settings, it) for it in items], progress=progress, checkpoint=checkpoint)
         where = runner.describe()
     rows, summaries, pngs = [], [], []
     for it, pr in zip(items, results):
         if pr.ok:
-            rows.append(pr.value["row"])
+            row = pr.value["row"]
+            # a fit from the checkpoint: its place and folder in this run's list (files may have been added)
+            row.update(index=it.index, folder=it.folder if row["folder"] else "")
+            rows.append(row)
             summaries.append(pr.value["summary"])
             pngs.append(pr.value["png"])
         else:
