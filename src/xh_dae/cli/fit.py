@@ -294,13 +294,14 @@ def _run(args) -> int:
         raise UsageError("no data file given", "xh-fit FILE.csv, or xh-fit --batch 'DIR/*.csv' for many files")
     if args.batch is not None and args.spread:
         raise UsageError("--spread applies to a single file", "fit the file on its own: xh-fit FILE.csv --spread N")
-    if args.resume and args.restart:
+    if args.resume and args.restart:  # before the output directory is looked at: one clear message
         raise UsageError("--resume and --restart exclude each other",
                          "--resume keeps a stopped batch's fits, --restart discards them: give one")
     if (args.resume or args.restart) and (args.batch is None or args.out is None):
-        raise UsageError(f"{'--resume' if args.resume else '--restart'} applies to --batch with --out DIR",
-                         "give the stopped batch's command again with --resume, e.g. "
-                         "xh-fit --batch 'DIR/*.csv' --out FLEET --resume")
+        flag = "--resume" if args.resume else "--restart"
+        raise UsageError(f"{flag} applies to --batch with --out DIR",
+                         f"give the stopped batch's command again with {flag}, e.g. "
+                         f"xh-fit --batch 'DIR/*.csv' --out FLEET {flag}")
     if args.scheduler is not None and args.batch is None:
         raise UsageError("--scheduler applies to --batch only",
                          "a single fit runs in this process (--workers N spreads its finite differences)")
