@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from xh_dae.errors import SolverError
-from xh_dae.estimation.parameters import ParameterVector
+from xh_dae.estimation.parameters import ParameterVector, contact_bounds
 from xh_dae.estimation.valley import WalkOptions, neighbour, walk
 
 EI0 = 50_000.0  # [N m^2] the lowest minimum of the made-up row
@@ -155,3 +155,59 @@ def test_neighbour_keeps_the_preload_and_respects_the_bounds(pvec):
     assert neighbour(pvec, near, 1.25) is None
     mid = pvec.to_u({"subsidence": 1e-4, "reciprocating_mass": 60.0, "rod_bending_stiffness": eit.upper / 1.15})
     assert pvec.values(neighbour(pvec, mid, 1.25))["rod_bending_stiffness"] == pytest.approx(eit.upper, rel=1e-9)
+
+
+class Crossing(Rippled):
+    """A row whose start's (k = 0) lower neighbour (k = −1) slides up past the start to k = 2 (the
+    shape measured on a recovery hold-out record: the fit from one side of a minimum ended lower on
+    the other side), with a higher upper neighbour (k = 1) and the lowest minimum at k = 3."""
+
+    COSTS = {-3: 40.0, -2: 30.0, -1: 25.0, 0: 16.0, 1: 20.0, 2: 5.0, 3: 0.9, 4: 2.0}
+
+    def cost(self, u) -> float:
+        return 1000.0 * self.COSTS[round(_index(self.pvec.values(u)["rod_bending_stiffness"]))]
+
+    def local(self, u0, max_evaluations):
+        if round(_index(self.pvec.values(u0)["rod_bending_stiffness"])) == -1:
+            u0 = neighbour(self.pvec, u0, 1.25 ** 3)  # slides to k = 2
+        return super().local(u0, max_evaluations)
+
+
+def test_the_walk_goes_on_in_the_direction_it_moved(pvec):
+    p = Crossing(pvec)
+    res, rep = walk(p, p.local, _at(pvec, 0))
+    # from k = 2 (reached from the lower neighbour) the walk must go on upwards to k = 3; a
+    # direction taken from the neighbour's side (downwards) finds k = 1 and 0 higher and stops at
+    # k = 2 (cost 5000)
+    assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(3.0, abs=1e-9)
+    assert rep["held"] and rep["moves"] == 2
+
+
+@pytest.fixture
+def nuisance_pvec(default_params):
+    names = ["subsidence", "reciprocating_mass", "rod_bending_stiffness", "restitution", "guide_clearance",
+             "contact_stiffness", "crosshead_mass"]
+    return ParameterVector(default_params, names, bounds={n: contact_bounds(n, default_params) for n in names[3:]},
+                           contact=names[3:], phase=True, biases=["a_y3 [m/s^2]"], gains=["a_y3 [m/s^2]"])
+
+
+def test_neighbour_resets_the_contact_gain_and_crosshead_nuisances(nuisance_pvec):
+    pv = nuisance_pvec
+    init = {it.name: it.initial for it in pv.items}
+    fitted = {"subsidence": D0, "reciprocating_mass": 84.0, "rod_bending_stiffness": EI0, "restitution": 0.42,
+              "guide_clearance": 0.9 * init["guide_clearance"] + 1e-4, "contact_stiffness": 0.3 * init["contact_stiffness"],
+              "crosshead_mass": 112.0, "phase": 0.3, "bias:a_y3 [m/s^2]": 0.04, "gain:a_y3 [m/s^2]": 1.31}
+    u = pv.to_u(fitted)
+    kept = pv.values(neighbour(pv, u, 1.25))  # without reset: only d and E·I move
+    reset = pv.values(neighbour(pv, u, 1.25, reset=True))
+    for vals in (kept, reset):
+        assert vals["subsidence"] * vals["rod_bending_stiffness"] == pytest.approx(D0 * EI0, rel=1e-12)
+        for n in ("reciprocating_mass", "phase", "bias:a_y3 [m/s^2]"):
+            assert vals[n] == pytest.approx(fitted[n], rel=1e-12, abs=1e-15)
+    for n in ("restitution", "guide_clearance", "contact_stiffness", "crosshead_mass", "gain:a_y3 [m/s^2]"):
+        assert kept[n] == pytest.approx(fitted[n], rel=1e-12)
+    for n in ("restitution", "guide_clearance", "contact_stiffness", "gain:a_y3 [m/s^2]"):
+        assert reset[n] == pytest.approx(init[n], rel=1e-12)
+    # the parameter set's proportion of crosshead to reciprocating mass, at the fitted m3
+    assert reset["crosshead_mass"] == pytest.approx(84.0 * init["crosshead_mass"] / init["reciprocating_mass"],
+                                                    rel=1e-12)

@@ -12,10 +12,16 @@ initialisation end there too, so agreement between such starts says nothing abou
 
 The walk (:func:`walk`) tests the minimum against its neighbours. From a fitted minimum, a local
 fit starts from each neighbouring valley point: E·I multiplied or divided by ``ratio``, d divided
-or multiplied by it (the preload kept), all other parameters as fitted. The lower of the two, if
-lower than the minimum, becomes the minimum, and the walk goes on in its direction (both are
-tried: a start between two basins can have a lower neighbour on each side, and the first one
-tried may lead away from the truth). Where neither is lower the other valley points of
+or multiplied by it (the preload kept), the contact and sensor-gain nuisances back at their
+starting values and the crosshead mass back in the parameter set's proportion to the
+reciprocating mass (:func:`neighbour`), all other parameters as fitted. The reset matters because
+a wrong minimum is often one of the nuisances too: gain and crosshead mass trade against each
+other (gain 1.31 with crosshead mass 113 kg for a truth of 1 and 84 kg), and from such a point
+even the truth's valley point ends in another wrong basin, while with the nuisances reset it
+ends at the truth. The lower of the two, if lower than the minimum, becomes the minimum, and the
+walk goes on in the direction it moved E·I (both are tried: a start between two basins can have
+a lower neighbour on each side, and the first one tried may lead away from the truth; and the
+fit from a neighbour need not end on the neighbour's side). Where neither is lower the other valley points of
 :attr:`WalkOptions.exponents` are tried (``ratio`` to the powers ½ and 2), since the spacing of
 the row differs between records and the row is not monotone. A minimum that no neighbour among
 them undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
@@ -53,7 +59,8 @@ class WalkOptions:
     × 1.25 and the truth at × 1.25²) and its spacing differs between records (minima × 1.08
     apart, where × 1.25 jumps over the truth's basin and × 1.25^½ lands in it).
     A further point is tried only when the nearer ones are no lower
-    (reports/estimation/mismatch/discussion.md).
+    (reports/estimation/mismatch/discussion.md). ``reset``: the neighbours start with the
+    nuisances reset (:func:`neighbour`).
     """
 
     ratio: float = 1.25
@@ -61,6 +68,7 @@ class WalkOptions:
     evaluations: int = 12
     same: float = 2e-3
     exponents: tuple[float, ...] = (1.0, 0.5, 2.0)
+    reset: bool = True
 
     def validate(self) -> None:
         if not self.ratio > 1.0:
@@ -78,11 +86,14 @@ def applicable(pvec) -> bool:
     return SUBSIDENCE in pvec.names and STIFFNESS in pvec.names
 
 
-def neighbour(pvec, u: np.ndarray, factor: float) -> np.ndarray | None:
+def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.ndarray | None:
     r"""The valley point at E·I × ``factor``, d ÷ ``factor`` (preload kept), or None outside the bounds.
 
     A point beyond a bound is moved onto it if that still leaves a step of at least
     :math:`\sqrt{\text{factor}}` (half the spacing in log E·I); otherwise there is no neighbour.
+    ``reset``: the contact nuisances (role ``"contact"``) and the sensor gains start at their
+    initial values, and a fitted crosshead mass at the fitted reciprocating mass times the ratio
+    of their initial values (module doc).
     """
     i_d, i_e = pvec.index(SUBSIDENCE), pvec.index(STIFFNESS)
     dit, eit = pvec.items[i_d], pvec.items[i_e]
@@ -95,6 +106,15 @@ def neighbour(pvec, u: np.ndarray, factor: float) -> np.ndarray | None:
         return None
     v = u.copy()
     v[i_e], v[i_d] = eit.to_u(target), dit.to_u(load / target)
+    if reset:
+        names = pvec.names
+        for i, it in enumerate(pvec.items):
+            if it.role == "contact" or it.name.startswith("gain:"):
+                v[i] = it.to_u(it.initial)
+        if "crosshead_mass" in names and "reciprocating_mass" in names:
+            i_x, i_m = pvec.index("crosshead_mass"), pvec.index("reciprocating_mass")
+            xit, mit = pvec.items[i_x], pvec.items[i_m]
+            v[i_x] = xit.to_u(float(np.clip(mit.from_u(u[i_m]) * xit.initial / mit.initial, xit.lower, xit.upper)))
     lo_u, hi_u = pvec.u_bounds
     return np.clip(v, lo_u, hi_u)
 
@@ -132,7 +152,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     def attempt(factor):
         """The fit from ``best``'s neighbour at ``factor``: (result, cost) if it ends lower, else None."""
         nonlocal held
-        v = neighbour(pvec, best.x, factor)
+        v = neighbour(pvec, best.x, factor, reset=o.reset)
         if v is None:
             return None
         try:
@@ -167,20 +187,26 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
                     break
         if found:
             break
+    def moved(new):
+        """The sign of the move from ``best`` to ``new`` in E·I: the walk's direction on."""
+        return 1 if pvec.values(new.x)[STIFFNESS] > pvec.values(best.x)[STIFFNESS] else -1
+
     moves, direction = 0, None
     if found:
-        cost, direction, trial = min(found, key=lambda t: t[0])
+        cost, _, trial = min(found, key=lambda t: t[0])
+        direction = moved(trial)
         best, best_cost, moves = trial, cost, 1
     while direction is not None and best_cost > stop_cost:
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
-        for k in o.exponents:  # on in this direction; the way back is known higher
+        for k in o.exponents:  # on in the direction of the last move
             got = attempt(o.ratio ** (direction * k))
             if got is not None:
                 break
         if got is None:
             break
+        direction = moved(got[0])
         best, best_cost = got
         moves += 1
     report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moves > 0, "held": held,
