@@ -211,3 +211,12 @@ def test_neighbour_resets_the_contact_gain_and_crosshead_nuisances(nuisance_pvec
     # the parameter set's proportion of crosshead to reciprocating mass, at the fitted m3
     assert reset["crosshead_mass"] == pytest.approx(84.0 * init["crosshead_mass"] / init["reciprocating_mass"],
                                                     rel=1e-12)
+
+
+def test_neighbour_resets_the_crosshead_mass_to_its_initial_value_without_a_fitted_m3(default_params):
+    names = ["subsidence", "rod_bending_stiffness", "crosshead_mass"]
+    pv = ParameterVector(default_params, names, bounds={"crosshead_mass": contact_bounds("crosshead_mass", default_params)},
+                         contact=["crosshead_mass"])
+    u = pv.to_u({"subsidence": D0, "rod_bending_stiffness": EI0, "crosshead_mass": 112.0})
+    x0 = pv.items[pv.index("crosshead_mass")].initial
+    assert pv.values(neighbour(pv, u, 1.25, reset=True))["crosshead_mass"] == pytest.approx(x0, rel=1e-12)

@@ -93,7 +93,8 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
     :math:`\sqrt{\text{factor}}` (half the spacing in log E·I); otherwise there is no neighbour.
     ``reset``: the contact nuisances (role ``"contact"``) and the sensor gains start at their
     initial values, and a fitted crosshead mass at the fitted reciprocating mass times the ratio
-    of their initial values (module doc).
+    of their initial values (at its initial value when the reciprocating mass is not fitted;
+    module doc).
     """
     i_d, i_e = pvec.index(SUBSIDENCE), pvec.index(STIFFNESS)
     dit, eit = pvec.items[i_d], pvec.items[i_e]
@@ -111,10 +112,13 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
         for i, it in enumerate(pvec.items):
             if it.role == "contact" or it.name.startswith("gain:"):
                 v[i] = it.to_u(it.initial)
-        if "crosshead_mass" in names and "reciprocating_mass" in names:
-            i_x, i_m = pvec.index("crosshead_mass"), pvec.index("reciprocating_mass")
-            xit, mit = pvec.items[i_x], pvec.items[i_m]
-            v[i_x] = xit.to_u(float(np.clip(mit.from_u(u[i_m]) * xit.initial / mit.initial, xit.lower, xit.upper)))
+        if "crosshead_mass" in names:
+            i_x = pvec.index("crosshead_mass")
+            xit, x = pvec.items[i_x], pvec.items[i_x].initial
+            if "reciprocating_mass" in names:
+                mit = pvec.items[pvec.index("reciprocating_mass")]
+                x = mit.from_u(u[pvec.index("reciprocating_mass")]) * xit.initial / mit.initial
+            v[i_x] = xit.to_u(float(np.clip(x, xit.lower, xit.upper)))
     lo_u, hi_u = pvec.u_bounds
     return np.clip(v, lo_u, hi_u)
 
