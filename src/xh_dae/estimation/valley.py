@@ -5,29 +5,30 @@ told apart by the dynamics, mainly by the rod's ringing after each impact (its n
 frequencies scale with :math:`\sqrt{EI}`). Along the valley the least-squares cost is therefore
 rippled: it has a local minimum each time the ringing slips by one period against the impacts.
 The minima lie about a factor 1.25 apart in E·I on the default machine, and the one at the truth
-lies below its neighbours by far more than the noise allows (reduced χ² 0.92 against 1.36 and
-1.62 for one record of the recovery study). A fit that starts from a smoothed-signal
-initialisation often ends in a neighbouring minimum, and further starts from the same
-initialisation end there too, so agreement between such starts says nothing about the valley.
+lies below its neighbours by far more than the noise allows. A fit that starts from a
+smoothed-signal initialisation often ends in a neighbouring minimum, and further starts from the
+same initialisation end there too, so agreement between such starts says nothing about the valley.
 
 The walk (:func:`walk`) tests the minimum against its neighbours. From a fitted minimum, a local
 fit starts from each neighbouring valley point: E·I multiplied or divided by ``ratio``, d divided
 or multiplied by it (the preload kept), the contact and sensor-gain nuisances back at their
 starting values and the crosshead mass back in the parameter set's proportion to the
-reciprocating mass (:func:`neighbour`), all other parameters as fitted. The reset matters because
-a wrong minimum is often one of the nuisances too: gain and crosshead mass trade against each
-other (gain 1.31 with crosshead mass 113 kg for a truth of 1 and 84 kg), and from such a point
-even the truth's valley point ends in another wrong basin, while with the nuisances reset it
-ends at the truth. The lower of the two, if lower than the minimum, becomes the minimum, and the
-walk goes on in the direction it moved E·I (both are tried: a start between two basins can have
-a lower neighbour on each side, and the first one tried may lead away from the truth; and the
-fit from a neighbour need not end on the neighbour's side). Where neither is lower the other valley points of
+reciprocating mass (:func:`neighbour`), all other parameters as fitted. The reset is there
+because a wrong minimum is often one of the nuisances too (the gain and the crosshead mass trade
+against each other, since the vertical inertia force scales with both), and a neighbour that
+keeps them can end in another wrong basin even at the truth's E·I. The lower of the two
+neighbours, if lower than the minimum, becomes the minimum, and the walk goes on in the direction
+the move changed E·I. Both are tried because a start between two basins can have a lower
+neighbour on each side, and the first one tried may lead away from the truth; the direction
+comes from the move, not from the neighbour's side, because the fit from a neighbour can end on
+the other side of the minimum. Where neither is lower, the other valley points of
 :attr:`WalkOptions.exponents` are tried (``ratio`` to the powers ½ and 2), since the spacing of
 the row differs between records and the row is not monotone. A minimum that no neighbour among
 them undercuts (or whose neighbours lie outside the bounds) *holds*; the walk stops early at a
-minimum that explains the data. The neighbours' fits are capped
-at ``evaluations`` least-squares evaluations (a wrong basin need not be fitted to the end); one
-that ends lower is continued to convergence.
+minimum that explains the data. The neighbours' fits are capped at ``evaluations``
+least-squares evaluations (a wrong basin need not be fitted to the end); one that ends lower is
+continued to convergence. The records behind these rules: reports/estimation/discussion.md and
+reports/estimation/mismatch/discussion.md.
 """
 
 from __future__ import annotations
@@ -56,10 +57,9 @@ class WalkOptions:
     ``ftol`` is 1e-6, and a neighbour that returns to the same minimum differs by less);
     ``exponents`` are the powers of ``ratio``, in the order tried, of the valley points each way
     before a minimum holds. The row is not monotone (a wrong minimum can have a higher neighbour at
-    × 1.25 and the truth at × 1.25²) and its spacing differs between records (minima × 1.08
-    apart, where × 1.25 jumps over the truth's basin and × 1.25^½ lands in it).
-    A further point is tried only when the nearer ones are no lower
-    (reports/estimation/mismatch/discussion.md). ``reset``: the neighbours start with the
+    × 1.25 and the truth at × 1.25²) and its spacing differs between records (where the minima lie
+    closer than × 1.25, that step jumps over the truth's basin and × 1.25^½ lands in it).
+    A further point is tried only when the nearer ones are no lower. ``reset``: the neighbours start with the
     nuisances reset (:func:`neighbour`).
     """
 
