@@ -309,7 +309,7 @@ def run_case(item: dict) -> dict:
     """Make one case's record and fit it (a Dask point function: module level, picklable)."""
     import logging as _logging
 
-    _logging.getLogger("xh_dae").setLevel(_logging.WARNING)
+    _logging.getLogger("xh_dae").setLevel(item.get("log_level", _logging.WARNING))
     from xh_dae.errors import EXIT_SOLVER
     from xh_dae.estimation import fit, load_dataset
     from xh_dae.estimation.batch import fit_summary

@@ -102,11 +102,19 @@ def study_record(s: dict, truth: dict, noise: float, seed: int, phase: float):
     return params, load_dataset(table, period=2 * math.pi / crank_speed(params))
 
 
+def study_items(cfg: dict, cases: list[dict] | None = None) -> list[dict]:
+    """The study's fits: one item per truth and noise level run, each level with its own noise seeds."""
+    cases = draw_truths(cfg) if cases is None else cases
+    return [{**c, "noise": float(nz), "noise_seed": c["noise_seed"] + i, "study": cfg["study"]}
+            for i, nz in enumerate(cfg["study"]["noise_levels"]) for c in cases
+            if float(nz) in cfg["study"].get("noise_levels_run", [float(nz)])]
+
+
 def run_case(item: dict) -> dict:
     """One synthetic record and its fit (a Dask point function: module level, picklable)."""
     import logging as _logging
 
-    _logging.getLogger("xh_dae").setLevel(_logging.WARNING)
+    _logging.getLogger("xh_dae").setLevel(item.get("log_level", _logging.WARNING))
     from xh_dae.estimation import OptimiserOptions, fit
 
     s = item["study"]
@@ -362,9 +370,7 @@ def main(argv=None) -> int:
         _report(df, cfg, out, meta)
         return 0
     cases = draw_truths(cfg)
-    items = [{**c, "noise": float(nz), "noise_seed": c["noise_seed"] + i, "study": cfg["study"]}
-             for i, nz in enumerate(cfg["study"]["noise_levels"]) for c in cases
-             if float(nz) in cfg["study"].get("noise_levels_run", [float(nz)])]
+    items = study_items(cfg, cases)
     commit = study_run.commit()
     ck, resumed = open_checkpoint(ap, args, out / "recovery.ckpt", cfg, run_commit=commit,
                                   key=lambda it: f"{it['truth_id']}-{it['noise']!r}-{it['noise_seed']}")

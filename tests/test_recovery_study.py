@@ -105,3 +105,28 @@ def test_report_states_the_run_as_it_was(rs, tmp_path):
     assert "`--nuisances none`" in text
     with open(tmp_path / "summary.json", encoding="utf-8") as fh:
         assert json.load(fh)["config"]["study"]["fit_options"] == {"bias": False, "gain": False, "contact": []}
+
+
+def test_refit_case_fits_the_study_item_of_that_truth(rs, monkeypatch, capsys):
+    """``estimation/refit_case.py recovery N`` hands the study's own item (truth, noise seed, phase)
+    to the study's ``run_case``, with the log level asked for; a truth outside the config exits 2."""
+    refit = load_study_script("refit_case")
+    with open(ROOT / "estimation" / "config.toml", "rb") as fh:
+        cfg = tomllib.load(fh)
+    expected = [it for it in rs.study_items(cfg) if it["truth_id"] == 3 and it["noise"] == 0.05]
+    assert len(expected) == 1
+    got = {}
+
+    def fake_run_case(item):
+        got.update(item)
+        return {"truth_id": item["truth_id"]}
+
+    monkeypatch.setattr(sys.modules["recovery_study"], "run_case", fake_run_case)
+    assert refit.main(["recovery", "3", "--noise", "0.05", "--fit-option", "gain=false"]) == 0
+    for k in ("truth", "phase", "noise", "noise_seed"):
+        assert got[k] == expected[0][k]
+    assert got["log_level"] == 20 and got["study"]["fit_options"]["gain"] is False
+    assert cfg["study"].get("fit_options", {}).get("gain") is None  # the config itself is not changed
+    with pytest.raises(SystemExit) as exc:
+        refit.main(["recovery", str(cfg["study"]["truths"])])
+    assert exc.value.code == 2 and "is not in the config's" in capsys.readouterr().err
