@@ -16,7 +16,7 @@ import pytest
 
 from xh_dae.cli.fit import main as fit_main
 from xh_dae.cli.synth import main as synth_main
-from xh_dae.estimation.batch import find_files, folder_names
+from xh_dae.cli.batch_files import find_files, folder_names
 
 PNG = b"\x89PNG\r\n\x1a\n"
 INERTIA = math.pi * 0.05 ** 4 / 64  # default rod_diameter 0.05 m

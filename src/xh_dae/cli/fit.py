@@ -420,10 +420,11 @@ def _run_batch(args) -> int:
     from pathlib import Path
 
     from ..errors import DataError
-    from ..estimation.batch import BatchSettings, batch_checkpoint, find_files, read_items, run_batch, write_batch
+    from ..estimation.batch import BatchSettings, batch_checkpoint, run_batch
     from ..estimation.dataset import parse_channel_map
     from ..io import prepare_output_dir
     from ..progress import ProgressBar
+    from .batch_files import find_files, read_items, write_batch
 
     t_start = time.perf_counter()
     opts, params, names, bounds, use = _resolve(args)

@@ -3,10 +3,12 @@ r"""Batch fits of a fleet (``xh-fit --batch 'DIR/*.csv'``): one fit per file, in
 Every file matched by the pattern (sorted; ``**`` recurses) is fitted with the same settings,
 one fit per task of :class:`~xh_dae.parallel.PointRunner` (``workers``: a local cluster of that
 many processes, ``0``/``1`` serially in this process; ``scheduler``: an existing cluster). The
-point function :func:`fit_file` gets the file's *bytes* (read and hashed here), so workers need
-no access to the files, and it returns the file's table row, its ``fit.json`` content and its
-``fit.png`` as bytes; all files are written here, by :func:`write_batch`. The fits are the same
-code on the same input in every process, so serial and parallel batches give the same numbers.
+point function :func:`fit_file` gets the file's *bytes* and their SHA-256 (a :class:`FileItem`),
+so workers need no access to the files, and it returns the file's table row, its ``fit.json``
+content and its ``fit.png`` as bytes. Finding and reading the files and writing the outputs are
+the application's (:mod:`xh_dae.cli.batch_files`); this module fits and keeps the checkpoint.
+The fits are the same code on the same input in every process, so serial and parallel batches
+give the same numbers.
 
 A bad file does not stop the batch: its row gets a status and the error message.
 
@@ -25,7 +27,8 @@ status                  meaning
 ``failed``              the task itself failed (an unexpected exception, a lost worker)
 ======================  =====================================================================
 
-Outputs in the batch's output directory (:func:`write_batch`):
+Outputs in the batch's output directory (:func:`xh_dae.cli.batch_files.write_batch`, from a
+:class:`BatchResult`; the table is :func:`fleet_table`):
 
 * ``fleet.csv`` — one row per file: file, SHA-256, status, converged, identifiable, for every
   estimate its value, standard error and 95 % interval with units in the headers
@@ -54,14 +57,11 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import glob
 import hashlib
 import io
 import json
 import logging
 import math
-import os
-import re
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -73,10 +73,9 @@ import pandas as pd
 
 from .._version import __version__, version_string
 from ..errors import EXIT_NOT_CONVERGED, EXIT_OK, DataError, SolverError, XhError
-from ..io import save_figure, write_csv, write_json
 from ..parallel import Checkpoint, PointRunner
 from ..physics.kinematics import crank_speed
-from ..plotting.fit import plot_fit, plot_fleet
+from ..plotting.fit import plot_fit
 from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
 from . import fit
 from .dataset import load_dataset
@@ -145,37 +144,6 @@ class FileItem:
     data: bytes
     sha256: str
     folder: str
-
-
-def find_files(pattern: str, exclude: Sequence[Path] = ()) -> list[Path]:
-    """Files matching the glob ``pattern`` (``**`` recursive), sorted; directories skipped."""
-    ex = {Path(p).resolve() for p in exclude}
-    paths = sorted({Path(p) for p in glob.glob(os.path.expanduser(pattern), recursive=True)})
-    return [p for p in paths if p.is_file() and p.resolve() not in ex]
-
-
-def folder_names(paths: Sequence[Path]) -> list[str]:
-    """One sub-folder name per file: its stem, made safe, with ``-2``, ``-3`` ... for repeats."""
-    seen: dict[str, int] = {}
-    out = []
-    for p in paths:
-        base = re.sub(r"[^A-Za-z0-9._-]+", "_", Path(p).stem).strip("._") or "file"
-        k = seen.get(base.lower(), 0) + 1
-        seen[base.lower()] = k
-        out.append(base if k == 1 else f"{base}-{k}")
-    return out
-
-
-def read_items(paths: Sequence[Path]) -> list[FileItem]:
-    """The files' bytes and hashes (an unreadable file gets empty bytes: its fit reports it)."""
-    items = []
-    for i, (p, folder) in enumerate(zip(paths, folder_names(paths))):
-        try:
-            blob = Path(p).read_bytes()
-        except OSError:
-            blob = b""
-        items.append(FileItem(i, str(p), blob, hashlib.sha256(blob).hexdigest(), folder))
-    return items
 
 
 @contextlib.contextmanager
@@ -419,31 +387,3 @@ def fleet_table(rows: Sequence[dict]):
         rec["error"] = r["error"]
         recs.append(rec)
     return pd.DataFrame(recs)
-
-
-def write_batch(batch: BatchResult, out: Path, extra: dict | None = None) -> dict:
-    """Write ``fleet.csv``, ``fleet.png``, ``fleet.json`` and the per-file folders into ``out``.
-
-    Returns the ``fleet.json`` content.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for r, summary, png in zip(batch.rows, batch.summaries, batch.pngs):
-        if summary is None:
-            continue
-        d = out / r["folder"]
-        d.mkdir(parents=True, exist_ok=True)
-        summary = {**summary, "output_dir": str(d)}
-        write_json(d / "fit.json", summary)
-        if png is not None:
-            with open(d / "fit.png.part", "wb") as fh:
-                fh.write(png)
-            os.replace(d / "fit.png.part", d / "fit.png")
-    write_csv(out / "fleet.csv", fleet_table(batch.rows))
-    save_figure(plot_fleet(batch.rows, title=f"xh-fit --batch {batch.pattern}"), out / "fleet.png")
-    fleet = {"pattern": batch.pattern, "files": len(batch.rows), "counts": batch.counts,
-             "all_ok": batch.all_ok, "exit_code": batch.exit_code, "runner": batch.runner,
-             "wall_time_s": batch.wall_s, "outputs": ["fleet.csv", "fleet.png", "fleet.json"],
-             "rows": list(batch.rows), **(extra or {})}
-    write_json(out / "fleet.json", fleet)
-    return fleet
