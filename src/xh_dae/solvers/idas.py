@@ -8,7 +8,8 @@ stopped and a hint.
 
 Results are read through :meth:`casadi.Function.buffer` into NumPy arrays (no intermediate
 ``DM``): converting the ``DM`` outputs of one revolution on a 3 600-point grid cost ≈ 10 ms,
-half the integration itself.
+half the integration itself. :class:`SerialMaps` keeps the Functions that evaluate a solution at
+every output time in one call (the DAE's and the sensitivities' post-processing).
 
 How the failure time is found: IDAS prints a message such as ``At t = 0.0123 and h = 1e-12,
 the corrector convergence failed repeatedly`` through CasADi onto ``sys.stderr``; the call is
@@ -178,6 +179,25 @@ def evaluate(F: ca.Function, args: dict, outputs: Sequence[str], with_stats: boo
     trigger()
     res = {name: o.reshape(n2, n1).T for name, (o, n1, n2) in out.items()}
     return (res, buf.stats()) if with_stats else res
+
+
+class SerialMaps:
+    """Functions mapped over the columns of an output grid, each built once.
+
+    ``maps(fn, n)`` is ``fn.map(n, "serial")``, kept for the next call: a solution's
+    post-processing evaluates one Function at every output time in one call, and a fit solves on
+    the same grid again and again. The key is the Function's name, its class and ``n``, because a
+    compiled Function and its interpreted original share a name.
+    """
+
+    def __init__(self):
+        self._maps: dict[tuple[str, str, int], ca.Function] = {}
+
+    def __call__(self, fn: ca.Function, n: int) -> ca.Function:
+        key = (fn.name(), fn.class_name(), n)
+        if key not in self._maps:
+            self._maps[key] = fn.map(n, "serial")
+        return self._maps[key]
 
 
 def parse_failure(text: str) -> tuple[str | None, float | None]:

@@ -36,13 +36,14 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, SolverError
 from . import compile as _compile
-from .idas import call_integrator, evaluate, integrator_options, make_integrator
+from .idas import SerialMaps, call_integrator, evaluate, integrator_options, make_integrator
 from .assembled import Assembled, named_vector, parameter_vector, point_problems
 from .mechanism_solution import MechanismSolution
 
@@ -59,6 +60,17 @@ DEFAULT_RTOL = 1e-8
 DEFAULT_ATOL = 1e-10
 _NEWTON_STEPS = 6
 _MAX_INTEGRATORS = 32
+
+
+class Start(NamedTuple):
+    """The start of a solve (:meth:`MechanismDAE.start`)."""
+
+    grid: np.ndarray  #: output times, checked
+    t0: float  #: initial time
+    p: np.ndarray  #: parameter vector, as :meth:`MechanismDAE.parameter_vector`
+    x0: np.ndarray  #: consistent differential states (q, v, s)
+    z0: np.ndarray  #: consistent algebraic states (a, lambda)
+    info: dict  #: as :meth:`MechanismDAE.consistent_initial_values` returns it
 
 
 def _cname(name: str) -> str:
@@ -158,7 +170,7 @@ class MechanismDAE:
         self._oracles: dict[str, tuple[ca.Function, bool]] = {}
         self._post: dict[str, ca.Function] = {}
         self._integrators: dict[tuple, tuple[ca.Function, bool]] = {}
-        self._maps: dict[tuple[str, str, int], ca.Function] = {}
+        self._mapped = SerialMaps()
         self.libraries: dict[str, _compile.CompiledLibrary] = {}
 
     # ------------------------------------------------------------------ names
@@ -456,13 +468,25 @@ class MechanismDAE:
             self._integrators[key] = (F, is_compiled)
         return self._integrators[key]
 
-    def _mapped(self, fn: ca.Function, n: int) -> ca.Function:
-        key = (fn.name(), fn.class_name(), n)
-        if key not in self._maps:
-            self._maps[key] = fn.map(n, "serial")
-        return self._maps[key]
-
     # ------------------------------------------------------------------ solve
+    def start(self, grid: Sequence[float], q0, v0, p=None, *, t0: float | None = None, aux0=None,
+              project: bool = True, fixed: Sequence[str] = (), metric: str = "mass",
+              alpha: float | None = None) -> Start:
+        """Where a solve starts: the checked grid, ``t0``, the parameter vector and consistent
+        initial values (arguments as :meth:`solve`).
+
+        One implementation for :meth:`solve` and
+        :meth:`~xh_dae.solvers.sensitivity.SensitivityDAE.solve`, so that a solution and its
+        sensitivities start from the same point.
+        """
+        grid = check_grid(grid, t0)
+        t0 = float(grid[0]) if t0 is None else float(t0)
+        pv = self.parameter_vector(p, alpha)
+        x0, z0, info = self.consistent_initial_values(q0, v0, pv, t0=t0, aux0=aux0,
+                                                      project=project, fixed=fixed,
+                                                      metric=metric)
+        return Start(grid, t0, pv, x0, z0, info)
+
     def solve(self, grid: Sequence[float], q0, v0, p=None, *, t0: float | None = None,
               aux0=None, rtol: float = DEFAULT_RTOL,
               atol: float | Sequence[float] = DEFAULT_ATOL, compiled: bool | str = "auto",
@@ -505,12 +529,8 @@ class MechanismDAE:
         SolverError
             With ``time``, ``flag`` and a hint when IDAS fails.
         """
-        grid = check_grid(grid, t0)
-        t0 = float(grid[0]) if t0 is None else float(t0)
-        pv = self.parameter_vector(p, alpha)
-        x0, z0, info = self.consistent_initial_values(q0, v0, pv, t0=t0, aux0=aux0,
-                                                      project=project, fixed=fixed,
-                                                      metric=metric)
+        grid, t0, pv, x0, z0, info = self.start(grid, q0, v0, p, t0=t0, aux0=aux0, project=project,
+                                                fixed=fixed, metric=metric, alpha=alpha)
         # IDACalcIC failed on consistent values (IDA_LINESEARCH_FAIL, e.g. with drift="none"),
         # so start IDAS from the exact consistent derivative instead.
         if not options.get("calc_ic", False) and "init_xdot" not in options:

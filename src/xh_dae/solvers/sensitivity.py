@@ -43,8 +43,8 @@ import numpy as np
 
 from ..errors import ParameterError
 from . import compile as _compile
-from .idas import call_integrator, integrator_options, make_integrator
-from .mechanism_dae import DEFAULT_ATOL, DEFAULT_RTOL, MechanismDAE, check_grid
+from .idas import SerialMaps, call_integrator, integrator_options, make_integrator
+from .mechanism_dae import DEFAULT_ATOL, DEFAULT_RTOL, MechanismDAE
 from .mechanism_solution import MechanismSolution
 
 log = logging.getLogger(__name__)
@@ -136,7 +136,7 @@ class SensitivityDAE:
         self._ds0 = ca.Function("ds0", [p], [ca.jacobian(dae.model.s_init, p)[:, self.idx]])
         self._init: dict[str, ca.Function] = {}
         self._oracle: tuple[ca.Function, bool] | None = None
-        self._maps: dict[tuple[str, int], ca.Function] = {}
+        self._mapped = SerialMaps()
 
     def _init_function(self, metric: str) -> ca.Function:
         if metric not in self._init:
@@ -202,12 +202,6 @@ class SensitivityDAE:
                                  "check the atol vector")
         return a
 
-    def _mapped(self, fn: ca.Function, n: int) -> ca.Function:
-        key = (fn.name(), n)
-        if key not in self._maps:
-            self._maps[key] = fn.map(n, "serial")
-        return self._maps[key]
-
     def solve(self, grid: Sequence[float], q0, v0, p=None, *, t0: float | None = None,
               aux0=None, rtol: float = DEFAULT_RTOL,
               atol: float | Sequence[float] = DEFAULT_ATOL, compiled: bool | str = "auto",
@@ -226,12 +220,8 @@ class SensitivityDAE:
             Unscaled derivatives with respect to :attr:`wrt`.
         """
         dae, k = self.dae, self.k
-        grid = check_grid(grid, t0)
-        t0 = float(grid[0]) if t0 is None else float(t0)
-        pv = dae.parameter_vector(p, alpha)
-        x0, z0, info = dae.consistent_initial_values(q0, v0, pv, t0=t0, aux0=aux0,
-                                                     project=project, fixed=fixed,
-                                                     metric=metric)
+        grid, t0, pv, x0, z0, info = dae.start(grid, q0, v0, p, t0=t0, aux0=aux0, project=project,
+                                               fixed=fixed, metric=metric, alpha=alpha)
         theta = pv[self.idx]
         scale = np.where(theta != 0, np.abs(theta), 1.0)
         free = np.ones(dae.n)
