@@ -6,10 +6,10 @@ one with a model that is not the machine. More starts can help only in the first
 valley held (:func:`~xh_dae.estimation.valley.walk`: no neighbouring minimum along d·E·I = const
 is lower), the known row of wrong minima, *and* two starts from distinct points ended in it
 (:func:`confirmations`). Either alone is weak: two starts of one smoothed-signal initialisation
-share its basin (18 of the recovery study's 60 fits, when that was the whole rule), and a walk
-holds in a wrong basin off the valley (a one-revolution same-model record: d +40 % at χ² 17, the
-second start elsewhere). Where d and E·I are not both fitted there is no valley to walk, and
-agreement alone decides.
+can share a wrong basin, so their agreement alone confirms wrong minima (18 of the recovery
+study's 60 fits, when it was the whole rule), and a walk can hold in a wrong basin off the
+valley. The cases that showed both are in ``reports/estimation/mismatch/discussion.md``. Where d
+and E·I are not both fitted there is no valley to walk, and agreement alone decides.
 """
 
 from __future__ import annotations

@@ -111,9 +111,10 @@ class InitOptions:
         Simulations per refinement (:func:`broyden_lm`).
     valley, valley_starts
         Points of the scan along the rod-preload valley, and how many of them start a
-        continuation. Two: with one, the fast pass's second start came from another scan minimum,
-        and a one-revolution same-model record lost its truth (d +40 % at χ² 17; the second valley
-        pick of the first minimum finds it, χ² 0.89).
+        continuation. Two, because the truth can be the second valley pick of the best scan
+        minimum rather than another scan minimum: with one, the fast pass's second start came from
+        another minimum and a same-model record was fitted in a wrong basin (history:
+        ``reports/estimation/mismatch/discussion.md``).
     profile, profile_evaluations
         Profile the valley scan: at every valley point re-fit the other parameters (d held) with
         this many simulations, so that a valley that is not exactly d·E·I = const is followed.

@@ -50,10 +50,11 @@ walked along it (:func:`~xh_dae.estimation.valley.walk`: local fits from the nei
 points, moving on while they end lower), and the best minimum of a pass is confirmed when none
 of its neighbours ends lower and two starts ended in it; the thorough pass is then skipped, since
 more starts cannot lower a misfit that is model error. Both starts of the fast pass are fitted
-and walked: a start can end in a wrong mass basin whose minimum holds along its valley (study
-case 12 of the mismatch study: χ² 4.8 with m3 +5 % and d +24 %). The rule and its fallback where there is no valley
-to walk: :mod:`~xh_dae.estimation.confirm`. An unconfirmed fit above ``chi2_max`` may sit in a wrong
-basin and is *not converged* (exit 1).
+and walked, because a start can end in a wrong mass basin whose minimum holds along its valley,
+and then only the other start can find the truth (the case that showed it:
+``reports/estimation/mismatch/discussion.md``). The rule and its fallback where there is no
+valley to walk: :mod:`~xh_dae.estimation.confirm`. An unconfirmed fit above ``chi2_max`` may sit
+in a wrong basin and is *not converged* (exit 1).
 
 Continuation: every start is first fitted on the residual band-limited to ``continuation``
 (300 Hz, :meth:`~xh_dae.estimation.problem.Problem.set_lowpass`), where the bounce details that
