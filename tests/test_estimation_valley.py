@@ -220,3 +220,37 @@ def test_neighbour_resets_the_crosshead_mass_to_its_initial_value_without_a_fitt
     u = pv.to_u({"subsidence": D0, "rod_bending_stiffness": EI0, "crosshead_mass": 112.0})
     x0 = pv.items[pv.index("crosshead_mass")].initial
     assert pv.values(neighbour(pv, u, 1.25, reset=True))["crosshead_mass"] == pytest.approx(x0, rel=1e-12)
+
+
+class Sticky(Rippled):
+    """The stand-in fit from a point whose gain is not 1 returns to ``home`` (the measured failure:
+    a neighbour that keeps a wrong minimum's nuisances ends in a wrong basin again); from a point
+    with the gain at 1 it goes to the nearest minimum of the row as in :class:`Rippled`."""
+
+    def __init__(self, pvec, home):
+        super().__init__(pvec)
+        self.home = home
+
+    def local(self, u0, max_evaluations):
+        if abs(self.pvec.values(u0)["gain:a_y3 [m/s^2]"] - 1.0) > 1e-12:
+            self.counters.simulations += 10
+            return SimpleNamespace(x=self.home.copy())
+        return super().local(u0, max_evaluations)
+
+
+def test_a_neighbour_that_keeps_the_nuisances_is_fitted_again_with_them_reset(default_params):
+    pv = ParameterVector(default_params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"],
+                         gains=["a_y3 [m/s^2]"])
+    ei = EI0 * 1.25 ** -2
+    start = SimpleNamespace(x=pv.to_u({"subsidence": D0 * EI0 / ei, "reciprocating_mass": 60.0,
+                                       "rod_bending_stiffness": ei, "gain:a_y3 [m/s^2]": 1.3}))
+    p = Sticky(pv, start.x)
+    res, rep = walk(p, p.local, start)
+    # k = -2 -> -1 by the reset neighbour (the one as fitted returns home), then -1 -> 0 as fitted
+    assert _index(pv.values(res.x)["rod_bending_stiffness"]) == pytest.approx(0.0, abs=1e-9)
+    assert rep["held"] and rep["moves"] == 2
+    assert [(round(s["factor"], 6), s["reset"], s["lower"]) for s in rep["steps"][:2]] == [(1.25, False, False),
+                                                                                         (1.25, True, True)]
+    # without the reset the start holds: every neighbour returns home
+    _, rep = walk(p, p.local, start, WalkOptions(reset=False))
+    assert rep["held"] and not rep["moved"] and not any(s["reset"] for s in rep["steps"])

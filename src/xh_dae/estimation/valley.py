@@ -11,12 +11,14 @@ same initialisation end there too, so agreement between such starts says nothing
 
 The walk (:func:`walk`) tests the minimum against its neighbours. From a fitted minimum, a local
 fit starts from each neighbouring valley point: E·I multiplied or divided by ``ratio``, d divided
-or multiplied by it (the preload kept), the contact and sensor-gain nuisances back at their
-starting values and the crosshead mass back in the parameter set's proportion to the
-reciprocating mass (:func:`neighbour`), all other parameters as fitted. The reset is there
-because a wrong minimum is often one of the nuisances too (the gain and the crosshead mass trade
-against each other, since the vertical inertia force scales with both), and a neighbour that
-keeps them can end in another wrong basin even at the truth's E·I. The lower of the two
+or multiplied by it (the preload kept), all other parameters as fitted; if that fit does not end
+lower, a second starts from the same point with the contact and sensor-gain nuisances back at
+their starting values and the crosshead mass back in the parameter set's proportion to the
+reciprocating mass (:func:`neighbour`). The reset is there because a wrong minimum is often one
+of the nuisances too (the gain and the crosshead mass trade against each other, since the
+vertical inertia force scales with both), and a neighbour that keeps them can end in another
+wrong basin even at the truth's E·I; it comes second because on a short record the reset point
+can lie far from every basin the fitted nuisances lead to. The lower of the two
 neighbours, if lower than the minimum, becomes the minimum, and the walk goes on in the direction
 the move changed E·I. Both are tried because a start between two basins can have a lower
 neighbour on each side, and the first one tried may lead away from the truth; the direction
@@ -59,8 +61,9 @@ class WalkOptions:
     before a minimum holds. The row is not monotone (a wrong minimum can have a higher neighbour at
     × 1.25 and the truth at × 1.25²) and its spacing differs between records (where the minima lie
     closer than × 1.25, that step jumps over the truth's basin and × 1.25^½ lands in it).
-    A further point is tried only when the nearer ones are no lower. ``reset``: the neighbours start with the
-    nuisances reset (:func:`neighbour`).
+    A further point is tried only when the nearer ones are no lower. ``reset``: a neighbour whose
+    fit does not end lower is fitted again from the same point with the nuisances reset
+    (:func:`neighbour`; not when that is the same point, e.g. without nuisances).
     """
 
     ratio: float = 1.25
@@ -154,11 +157,21 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     steps, held = [], True
 
     def attempt(factor):
-        """The fit from ``best``'s neighbour at ``factor``: (result, cost) if it ends lower, else None."""
-        nonlocal held
-        v = neighbour(pvec, best.x, factor, reset=o.reset)
+        """The fit from ``best``'s neighbour at ``factor``, as fitted and then (``reset``) with the
+        nuisances reset: (result, cost) of the first that ends lower, else None."""
+        v = neighbour(pvec, best.x, factor)
         if v is None:
             return None
+        got = fit_from(v, factor, False)
+        if got is None and o.reset:
+            w = neighbour(pvec, best.x, factor, reset=True)
+            if not np.array_equal(w, v):
+                got = fit_from(w, factor, True)
+        return got
+
+    def fit_from(v, factor, reset):
+        """The fit from the neighbour ``v``: (result, cost) if it ends lower, else None."""
+        nonlocal held
         try:
             trial = local(v, o.evaluations)
             cost = float(problem.cost(trial.x))
@@ -167,15 +180,16 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
                 trial = local(trial.x, None)
                 cost = float(problem.cost(trial.x))
         except (SolverError, ParameterError) as e:
-            steps.append({"factor": factor, "error": str(e)})
+            steps.append({"factor": factor, "reset": reset, "error": str(e)})
             held = False
             return None
         values = pvec.values(trial.x)
         lower = lower and cost < best_cost
-        steps.append({"factor": factor, STIFFNESS: values[STIFFNESS], SUBSIDENCE: values[SUBSIDENCE],
-                      "cost": cost, "lower": lower})
-        log.info("valley neighbour at E*I x %.3g: cost %.6g (%s %.6g) at d = %.6g, E*I = %.6g", factor, cost,
-                 "lower than" if lower else "not below", best_cost, values[SUBSIDENCE], values[STIFFNESS])
+        steps.append({"factor": factor, "reset": reset, STIFFNESS: values[STIFFNESS],
+                      SUBSIDENCE: values[SUBSIDENCE], "cost": cost, "lower": lower})
+        log.info("valley neighbour at E*I x %.3g%s: cost %.6g (%s %.6g) at d = %.6g, E*I = %.6g", factor,
+                 ", nuisances reset" if reset else "", cost, "lower than" if lower else "not below", best_cost,
+                 values[SUBSIDENCE], values[STIFFNESS])
         return (trial, cost) if lower else None
 
     # both neighbours of the start: the lower one sets the direction (a start between two basins
