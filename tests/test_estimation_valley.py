@@ -158,28 +158,30 @@ def test_neighbour_keeps_the_preload_and_respects_the_bounds(pvec):
 
 
 class Crossing(Rippled):
-    """A row whose start's (k = 0) lower neighbour (k = −1) slides up past the start to k = 2 (the
+    """A row whose start's (k = −1) lower neighbour (k = −2) slides up past the start to k = 1 (the
     shape measured on a recovery hold-out record: the fit from one side of a minimum ended lower on
-    the other side), with a higher upper neighbour (k = 1) and the lowest minimum at k = 3."""
+    the other side), with a higher upper neighbour (k = 0) and the lowest minimum at k = 2, inside
+    the default E·I bounds (k = −2 … 2.7; the point beyond the upper one moves onto it, and the
+    stand-in fit takes it to k = 3)."""
 
-    COSTS = {-3: 40.0, -2: 30.0, -1: 25.0, 0: 16.0, 1: 20.0, 2: 5.0, 3: 0.9, 4: 2.0}
+    COSTS = {-3: 40.0, -2: 25.0, -1: 16.0, 0: 20.0, 1: 5.0, 2: 0.9, 3: 2.0}
 
     def cost(self, u) -> float:
         return 1000.0 * self.COSTS[round(_index(self.pvec.values(u)["rod_bending_stiffness"]))]
 
     def local(self, u0, max_evaluations):
-        if round(_index(self.pvec.values(u0)["rod_bending_stiffness"])) == -1:
-            u0 = neighbour(self.pvec, u0, 1.25 ** 3)  # slides to k = 2
+        if round(_index(self.pvec.values(u0)["rod_bending_stiffness"])) == -2:
+            u0 = neighbour(self.pvec, u0, 1.25 ** 3)  # slides to k = 1
         return super().local(u0, max_evaluations)
 
 
 def test_the_walk_goes_on_in_the_direction_it_moved(pvec):
     p = Crossing(pvec)
-    res, rep = walk(p, p.local, _at(pvec, 0))
-    # from k = 2 (reached from the lower neighbour) the walk must go on upwards to k = 3; a
-    # direction taken from the neighbour's side (downwards) finds k = 1 and 0 higher and stops at
-    # k = 2 (cost 5000)
-    assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(3.0, abs=1e-9)
+    res, rep = walk(p, p.local, _at(pvec, -1))
+    # from k = 1 (reached from the lower neighbour) the walk must go on upwards to k = 2; a
+    # direction taken from the neighbour's side (downwards) finds k = 0 and -1 higher and stops at
+    # k = 1 (cost 5000)
+    assert _index(pvec.values(res.x)["rod_bending_stiffness"]) == pytest.approx(2.0, abs=1e-9)
     assert rep["held"] and rep["moves"] == 2
 
 
@@ -254,3 +256,11 @@ def test_a_neighbour_that_keeps_the_nuisances_is_fitted_again_with_them_reset(de
     # without the reset the start holds: every neighbour returns home
     _, rep = walk(p, p.local, start, WalkOptions(reset=False))
     assert rep["held"] and not rep["moved"] and not any(s["reset"] for s in rep["steps"])
+
+
+def test_neighbour_leaves_a_crosshead_mass_that_is_a_target(default_params):
+    """A crosshead mass the user fits as a target (not as a nuisance) is an estimate, not reset."""
+    names = ["subsidence", "reciprocating_mass", "rod_bending_stiffness", "crosshead_mass"]
+    pv = ParameterVector(default_params, names, bounds={"crosshead_mass": contact_bounds("crosshead_mass", default_params)})
+    u = pv.to_u({"subsidence": D0, "reciprocating_mass": 84.0, "rod_bending_stiffness": EI0, "crosshead_mass": 70.0})
+    assert pv.values(neighbour(pv, u, 1.25, reset=True))["crosshead_mass"] == pytest.approx(70.0, rel=1e-12)

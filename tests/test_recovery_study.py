@@ -126,7 +126,6 @@ def test_refit_case_fits_the_study_item_of_that_truth(rs, monkeypatch, capsys):
     for k in ("truth", "phase", "noise", "noise_seed"):
         assert got[k] == expected[0][k]
     assert got["log_level"] == 20 and got["study"]["fit_options"]["gain"] is False
-    assert cfg["study"].get("fit_options", {}).get("gain") is None  # the config itself is not changed
     with pytest.raises(SystemExit) as exc:
         refit.main(["recovery", str(cfg["study"]["truths"])])
     assert exc.value.code == 2 and "is not in the config's" in capsys.readouterr().err

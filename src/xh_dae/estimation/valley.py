@@ -95,9 +95,9 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
     A point beyond a bound is moved onto it if that still leaves a step of at least
     :math:`\sqrt{\text{factor}}` (half the spacing in log E·I); otherwise there is no neighbour.
     ``reset``: the contact nuisances (role ``"contact"``) and the sensor gains start at their
-    initial values, and a fitted crosshead mass at the fitted reciprocating mass times the ratio
-    of their initial values (at its initial value when the reciprocating mass is not fitted;
-    module doc).
+    initial values, and the crosshead mass fitted as a nuisance (role ``"inertia"``; not when it
+    is a target of the fit) at the fitted reciprocating mass times the ratio of their initial
+    values (at its initial value when the reciprocating mass is not fitted; module doc).
     """
     i_d, i_e = pvec.index(SUBSIDENCE), pvec.index(STIFFNESS)
     dit, eit = pvec.items[i_d], pvec.items[i_e]
@@ -115,7 +115,7 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
         for i, it in enumerate(pvec.items):
             if it.role == "contact" or it.name.startswith("gain:"):
                 v[i] = it.to_u(it.initial)
-        if "crosshead_mass" in names:
+        if "crosshead_mass" in names and pvec.items[pvec.index("crosshead_mass")].role == "inertia":
             i_x = pvec.index("crosshead_mass")
             xit, x = pvec.items[i_x], pvec.items[i_x].initial
             if "reciprocating_mass" in names:
@@ -147,8 +147,9 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     -------
     res, report
         The lowest minimum found and a report: ``held`` (no neighbour of it is lower),
-        ``moved``, ``steps`` (every neighbour tried: factor, E·I, d and cost at its end,
-        whether it was lower), ``simulations``.
+        ``moved``, ``moves``, ``steps`` (every neighbour fit: factor, whether its nuisances were
+        reset, E·I, d and cost at its end, whether it was lower; or the error that stopped it),
+        ``simulations``.
     """
     o = options or WalkOptions()
     pvec = problem.pvec
@@ -165,7 +166,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         got = fit_from(v, factor, False)
         if got is None and o.reset:
             w = neighbour(pvec, best.x, factor, reset=True)
-            if not np.array_equal(w, v):
+            if not np.allclose(w, v, rtol=0.0, atol=1e-12):  # nothing to reset
                 got = fit_from(w, factor, True)
         return got
 
@@ -192,7 +193,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
                  values[SUBSIDENCE], values[STIFFNESS])
         return (trial, cost) if lower else None
 
-    # both neighbours of the start: the lower one sets the direction (a start between two basins
+    # both neighbours of the start: the walk moves to the lower one (a start between two basins
     # may have a lower neighbour on each side; the greedy first one can lead away from the truth)
     # (the further valley points each way only when the nearer ones are no lower: the row is not monotone)
     found = []
@@ -200,7 +201,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         for sign in (1, -1):
             got = attempt(o.ratio ** (sign * k))
             if got is not None:
-                found.append((got[1], sign, got[0]))
+                found.append((got[1], got[0]))
                 if got[1] <= stop_cost:
                     break
         if found:
@@ -211,7 +212,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
 
     moves, direction = 0, None
     if found:
-        cost, _, trial = min(found, key=lambda t: t[0])
+        cost, trial = min(found, key=lambda t: t[0])
         direction = moved(trial)
         best, best_cost, moves = trial, cost, 1
     while direction is not None and best_cost > stop_cost:
