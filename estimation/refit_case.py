@@ -39,11 +39,17 @@ def main(argv=None) -> int:
     ap.add_argument("study", choices=("recovery", "mismatch"))
     ap.add_argument("case", type=int, help="truth id (recovery) or case number (mismatch), as in the study's CSV")
     ap.add_argument("--config", default=None, help="the study's config (default: config.toml / mismatch.toml)")
-    ap.add_argument("--set", dest="which", choices=("study", "holdout"), default="study", help="mismatch set")
+    ap.add_argument("--set", dest="which", choices=("study", "holdout"), default=None,
+                    help="mismatch set (default: study)")
     ap.add_argument("--noise", type=float, default=None, help="recovery noise level (default: the config's first)")
     ap.add_argument("--fit-option", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING"))
     args = ap.parse_args(argv)
+    if args.study == "recovery" and args.which is not None:
+        ap.error("--set applies to the mismatch study; the recovery hold-out is --config estimation/holdout.toml")
+    if args.study == "mismatch" and args.noise is not None:
+        ap.error("--noise applies to the recovery study; a mismatch case has its own noise")
+    args.which = args.which or "study"
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     extra = {}
     for kv in args.fit_option:

@@ -129,3 +129,13 @@ def test_refit_case_fits_the_study_item_of_that_truth(rs, monkeypatch, capsys):
     with pytest.raises(SystemExit) as exc:
         refit.main(["recovery", str(cfg["study"]["truths"])])
     assert exc.value.code == 2 and "is not in the config's" in capsys.readouterr().err
+
+
+def test_refit_case_refuses_options_of_the_other_study(capsys):
+    """``--set`` belongs to the mismatch study and ``--noise`` to the recovery study: exit 2."""
+    refit = load_study_script("refit_case")
+    for argv, text in ((["recovery", "3", "--set", "holdout"], "--set applies to the mismatch study"),
+                       (["mismatch", "3", "--noise", "0.05"], "--noise applies to the recovery study")):
+        with pytest.raises(SystemExit) as exc:
+            refit.main(argv)
+        assert exc.value.code == 2 and text in capsys.readouterr().err
