@@ -305,6 +305,11 @@ def _estimate(summary: dict, name: str):
     return float(e["value"]), (float(ci[0]), float(ci[1])), str(e.get("ci95_method", ""))
 
 
+def study_items(cfg: dict, cases: list[dict]) -> list[dict]:
+    """The study's fits: one item per case, with the config's ``[study]`` and ``[fit]`` tables."""
+    return [{"case": c, "study": cfg["study"], "fit": cfg["fit"]} for c in cases]
+
+
 def run_case(item: dict) -> dict:
     """Make one case's record and fit it (a Dask point function: module level, picklable)."""
     import logging as _logging
@@ -762,7 +767,7 @@ def main(argv=None) -> int:
     cases = draw_cases(cfg, args.which)
     if args.cases is not None:
         cases = cases[:args.cases]
-    items = [{"case": c, "study": cfg["study"], "fit": cfg["fit"]} for c in cases]
+    items = study_items(cfg, cases)
     commit = study_run.commit()
     ck, resumed = open_checkpoint(ap, args, out / f"mismatch-{args.which}.ckpt", cfg, run_commit=commit,
                                   key=lambda it: f"{it['case']['set']}-{it['case']['case']}-{it['case']['seed']}")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 import tomllib
 from pathlib import Path
@@ -64,9 +65,9 @@ def main(argv=None) -> int:
         cfg = tomllib.loads(Path(args.config or HERE / "config.toml").read_text(encoding="utf-8"))
         levels = [float(v) for v in cfg["study"]["noise_levels"]]
         noise = levels[0] if args.noise is None else args.noise
-        if not any(abs(noise - x) < 1e-12 for x in levels):
+        if not any(math.isclose(noise, x) for x in levels):
             ap.error(f"--noise {noise:g} is not a noise level of the config ({levels})")
-        found = [it for it in rs.study_items(cfg) if it["truth_id"] == args.case and abs(it["noise"] - noise) < 1e-12]
+        found = [it for it in rs.study_items(cfg) if it["truth_id"] == args.case and math.isclose(it["noise"], noise)]
         if not found:
             ap.error(f"truth {args.case} is not in the config's {cfg['study']['truths']} truths "
                      f"(0 .. {cfg['study']['truths'] - 1})")
@@ -78,11 +79,10 @@ def main(argv=None) -> int:
         import mismatch_study as ms
 
         cfg = tomllib.loads(Path(args.config or HERE / "mismatch.toml").read_text(encoding="utf-8"))
-        cases = [c for c in ms.draw_cases(cfg, args.which) if c["case"] == args.case and c["set"] == args.which]
-        if not cases:
+        found = [it for it in ms.study_items(cfg, ms.draw_cases(cfg, args.which)) if it["case"]["case"] == args.case]
+        if not found:
             ap.error(f"no case {args.case} in the {args.which} set of the config")
-        fit_cfg = {**dict(cfg.get("fit") or {}), **extra}
-        row = ms.run_case({"case": cases[0], "study": cfg["study"], "fit": fit_cfg, "log_level": level})
+        row = ms.run_case({**found[0], "fit": {**found[0]["fit"], **extra}, "log_level": level})
     print(json.dumps(row, default=str, indent=1))
     return 0
 

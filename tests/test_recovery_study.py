@@ -139,3 +139,19 @@ def test_refit_case_refuses_options_of_the_other_study(capsys):
         with pytest.raises(SystemExit) as exc:
             refit.main(argv)
         assert exc.value.code == 2 and text in capsys.readouterr().err
+
+
+def test_refit_case_fits_the_mismatch_study_item_of_that_case(monkeypatch):
+    """``refit_case.py mismatch N --set holdout`` hands the study's own item of case N (as
+    ``mismatch_study.study_items`` makes it) to its ``run_case``, the ``--fit-option`` added."""
+    refit = load_study_script("refit_case")
+    ms = load_study_script("mismatch_study")
+    with open(ROOT / "estimation" / "mismatch.toml", "rb") as fh:
+        cfg = tomllib.load(fh)
+    expected = [it for it in ms.study_items(cfg, ms.draw_cases(cfg, "holdout")) if it["case"]["case"] == 2]
+    assert len(expected) == 1
+    got = {}
+    monkeypatch.setattr(ms, "run_case", lambda item: got.update(item) or {"case": item["case"]["case"]})
+    assert refit.main(["mismatch", "2", "--set", "holdout", "--fit-option", "gain=false"]) == 0
+    assert got["case"] == expected[0]["case"] and got["study"] == expected[0]["study"]
+    assert got["fit"] == {**expected[0]["fit"], "gain": False} and got["log_level"] == 20

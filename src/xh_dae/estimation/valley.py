@@ -115,13 +115,13 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
         for i, it in enumerate(pvec.items):
             if it.role == "contact" or it.name.startswith("gain:"):
                 v[i] = it.to_u(it.initial)
-        if "crosshead_mass" in names and pvec.items[pvec.index("crosshead_mass")].role == "inertia":
-            i_x = pvec.index("crosshead_mass")
-            xit, x = pvec.items[i_x], pvec.items[i_x].initial
+        xit = pvec.items[pvec.index("crosshead_mass")] if "crosshead_mass" in names else None
+        if xit is not None and xit.role == "inertia":
+            x = xit.initial
             if "reciprocating_mass" in names:
-                mit = pvec.items[pvec.index("reciprocating_mass")]
-                x = mit.from_u(u[pvec.index("reciprocating_mass")]) * xit.initial / mit.initial
-            v[i_x] = xit.to_u(float(np.clip(x, xit.lower, xit.upper)))
+                i_m = pvec.index("reciprocating_mass")
+                x = pvec.items[i_m].from_u(u[i_m]) * xit.initial / pvec.items[i_m].initial
+            v[pvec.index("crosshead_mass")] = xit.to_u(float(np.clip(x, xit.lower, xit.upper)))
     lo_u, hi_u = pvec.u_bounds
     return np.clip(v, lo_u, hi_u)
 
@@ -206,6 +206,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
                     break
         if found:
             break
+
     def moved(new):
         """The sign of the move from ``best`` to ``new`` in E·I: the walk's direction on."""
         return 1 if pvec.values(new.x)[STIFFNESS] > pvec.values(best.x)[STIFFNESS] else -1
