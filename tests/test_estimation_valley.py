@@ -18,7 +18,7 @@ import pytest
 
 from xh_dae.errors import SolverError
 from xh_dae.estimation.parameters import ParameterVector, contact_bounds
-from xh_dae.estimation.valley import WalkOptions, neighbour, walk
+from xh_dae.estimation.valley import WalkOptions, move_direction, neighbour, walk
 
 EI0 = 50_000.0  # [N m^2] the lowest minimum of the made-up row
 D0 = 3.0e-4  # [m]
@@ -264,3 +264,17 @@ def test_neighbour_leaves_a_crosshead_mass_that_is_a_target(default_params):
     pv = ParameterVector(default_params, names, bounds={"crosshead_mass": contact_bounds("crosshead_mass", default_params)})
     u = pv.to_u({"subsidence": D0, "reciprocating_mass": 84.0, "rod_bending_stiffness": EI0, "crosshead_mass": 70.0})
     assert pv.values(neighbour(pv, u, 1.25, reset=True))["crosshead_mass"] == pytest.approx(70.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("ei_to, factor, expected", [
+    (EI0 * 1.05, 0.8, -1),     # E·I barely changed (a twentieth of a step up): the neighbour's side counts
+    (EI0 * 1.05, 1.25, 1),
+    (EI0 / 1.05, 1.25, 1),
+    (EI0 / 1.05, 0.8, -1),
+    (EI0 * 1.2, 0.8, 1),       # a move of most of a step: its own sign, whatever side it came from
+    (EI0 / 1.2, 1.25, -1),
+    (EI0 * 1.25 ** 0.5 * 1.001, 0.8, 1),  # just beyond half a step (ratio ** ½): the move
+    (EI0 * 1.25 ** 0.5 / 1.001, 0.8, -1),  # just inside it: the factor
+])
+def test_move_direction_follows_the_move_unless_it_is_under_half_a_step(ei_to, factor, expected):
+    assert move_direction(EI0, ei_to, factor, 1.25) == expected

@@ -34,7 +34,8 @@ minimum was not confirmed: a wrong basin is possible) or unidentifiable; 2 usage
 4 solver failure.
 
 Nuisance parameters fitted by default beside d, m3 and E·I: the phase (without a crank-angle
-column), a bias and a gain per channel (``--no-bias``, ``--no-gain``), the guide contact's
+column), a bias and a gain per channel (``--no-bias``, ``--no-gain``; the gains carry a Gaussian
+prior around 1 of standard deviation ``--gain-sigma``, default 0.05), the guide contact's
 restitution, clearance and stiffness (``--contact fixed`` holds them) and the crosshead's vertical mass
 (``--crosshead-mass tied`` holds it at the parameter set's value).
 
@@ -128,6 +129,10 @@ def build_parser():
     f.add_argument("--gain", action=argparse.BooleanOptionalAction, default=True,
                    help="estimate the sensor gain per channel (default: yes; a sensitivity is known to a few "
                         "per cent)")
+    f.add_argument("--gain-sigma", dest="gain_sigma", type=_gain_sigma, default=None, metavar="S",
+                   help="standard deviation of the gains' Gaussian prior around 1 (default 0.05: API 670's "
+                        "+-5 %% sensitivity tolerance; smaller for a sensor calibrated on site); 'none': no prior, "
+                        "the data alone fix the gains")
     f.add_argument("--contact", choices=("fit", "fixed"), default="fit",
                    help="fit: estimate the guide contact's restitution, clearance and stiffness as nuisance parameters "
                         "(default; they are never known for a real machine and bias the estimates when held "
@@ -229,6 +234,29 @@ def _scan(text: str) -> tuple[int, int]:
         raise UsageError(f"--scan {text!r} is not NLOADxNMASS", "for example --scan 7x4") from None
 
 
+def _gain_sigma(text: str) -> float:
+    """``--gain-sigma S``: a standard deviation > 0, or ``none`` (no prior: returned as inf)."""
+    if text.strip().lower() in ("none", "inf"):
+        return math.inf
+    try:
+        s = float(text)
+        if not (math.isfinite(s) and s > 0):
+            raise ValueError
+        return s
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a standard deviation > 0 or 'none' (for example "
+                                         "--gain-sigma 0.02 for a sensor calibrated on site, --gain-sigma none "
+                                         "for no prior)") from None
+
+
+def _gain_prior(args) -> float | None:
+    """The gains' prior standard deviation (``--gain-sigma``; the library's default if not given, None: no prior)."""
+    from ..estimation.parameters import GAIN_SIGMA
+
+    s = GAIN_SIGMA if args.gain_sigma is None else args.gain_sigma
+    return None if math.isinf(s) else s
+
+
 def _contact(args) -> tuple:
     """The model parameters fitted as nuisance (``--contact``, ``--crosshead-mass``)."""
     from ..estimation.parameters import CONTACT_NUISANCE, INERTIA_NUISANCE
@@ -272,7 +300,8 @@ def _configuration(args, params, names, bounds) -> dict:
     return {
         "parameter_set": params.name, "params_option": args.params, "overrides": list(args.overrides),
         "fit": names, "bounds": {k: list(v) for k, v in bounds.items()}, "bias": args.bias,
-        "gain": args.gain, "contact": args.contact, "crosshead_mass": args.crosshead_mass,
+        "gain": args.gain, "gain_sigma": _gain_prior(args), "contact": args.contact,
+        "crosshead_mass": args.crosshead_mass,
         "time_col": args.time_col, "channel_map": list(args.channel),
         "accel_units": args.accel_units, "loss": args.loss, "f_scale": args.f_scale,
         "jacobian": args.jacobian, "workers": args.workers, "max_evaluations": args.max_evaluations,
@@ -335,7 +364,7 @@ def _run_single(args) -> int:
     created_empty = not any(out.iterdir())
     try:
         result = fit(data, params, names, bounds=bounds, bias=args.bias, gain=args.gain,
-                     contact=_contact(args), rod_modes=args.rod_modes,
+                     gain_sigma=_gain_prior(args), contact=_contact(args), rod_modes=args.rod_modes,
                      rtol=args.rtol, warmup=args.warmup, compiled=False if args.interpreted else "auto",
                      options=opts, revolutions=args.revolutions, start_revolution=args.start_revolution)
         if not result.fitted:  # the simulation fails even at the best point found
@@ -449,7 +478,8 @@ def _run_batch(args) -> int:
         prepare_output_dir(None, prefix="fleet")
     verbose = logging.getLogger("xh_dae").getEffectiveLevel() <= logging.DEBUG
     settings = BatchSettings(
-        params=params, names=names, bounds=bounds, bias=args.bias, gain=args.gain, contact=_contact(args),
+        params=params, names=names, bounds=bounds, bias=args.bias, gain=args.gain, gain_sigma=_gain_prior(args),
+        contact=_contact(args),
         rod_modes=args.rod_modes, rtol=args.rtol,
         warmup=args.warmup, compiled=False if args.interpreted else "auto", options=opts,
         time_col=args.time_col, channel_map=parse_channel_map(args.channel), accel_units=args.accel_units,

@@ -26,28 +26,30 @@ from .dataset import Dataset, load_dataset
 from .initialise import Initialiser, InitOptions
 from .optimiser import Optimiser, OptimiserOptions
 from .measured import measured_parameters
-from .parameters import (CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, MODEL_NUISANCE, FitParameter, ParameterVector,
-                         contact_bounds, parse_fit_names)
+from .parameters import (CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, GAIN_SIGMA, MODEL_NUISANCE, FitParameter,
+                         ParameterVector, contact_bounds, parse_fit_names)
 from .problem import Problem, noise_level
 from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "MODEL_NUISANCE", "Dataset", "FitParameter", "FitResult",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "GAIN_SIGMA", "MODEL_NUISANCE", "Dataset", "FitParameter", "FitResult",
            "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 
 
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
-        contact=MODEL_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
+        gain_sigma: float | None = GAIN_SIGMA, contact=MODEL_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
         linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
         progress=None, revolutions=None, start_revolution: int | None = None) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.
 
     Nuisance parameters fitted beside them: a phase offset when ``data`` has no crank-angle
     column; a sensor bias (``bias``) and gain (``gain``) per channel — every accelerometer has
-    an offset and a sensitivity known to a few per cent; and the model parameters ``contact``
+    an offset and a sensitivity known to a few per cent, so the gains carry a Gaussian prior
+    around 1 of standard deviation ``gain_sigma`` (:data:`~xh_dae.estimation.parameters.GAIN_SIGMA`;
+    ``None`` leaves them free); and the model parameters ``contact``
     (:data:`~xh_dae.estimation.parameters.MODEL_NUISANCE`: restitution, guide clearance and contact stiffness,
     never known for a real machine, and the crosshead's vertical mass, which the parameter set
     ties to the reciprocating mass; ``()`` holds them at the parameter set's values). Only the
@@ -70,7 +72,7 @@ def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, ga
     scales = {c: float(np.sqrt(np.mean(v ** 2))) for c, v in data.channels.items()}
     pvec = ParameterVector(params, names + contact, bounds=bounds, phase=phase,
                            biases=list(data.channels) if bias else (), bias_scales=scales,
-                           gains=list(data.channels) if gain else (), contact=contact)
+                           gains=list(data.channels) if gain else (), contact=contact, gain_sigma=gain_sigma)
     opts = options or OptimiserOptions()
     drive = None
     if data.keyphasor is not None:  # the model turns as the keyphasor measured (keyphasor module)

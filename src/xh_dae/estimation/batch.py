@@ -79,7 +79,7 @@ from ..plotting.fit import plot_fit
 from ..timestamps import format_timestamp, parse_timestamp, record_timestamp
 from . import fit
 from .dataset import load_dataset
-from .parameters import MODEL_NUISANCE
+from .parameters import GAIN_SIGMA, MODEL_NUISANCE
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ class BatchSettings:
     ----------
     params
         The :class:`~xh_dae.parameters.ParameterSet` (starting values, bounds).
-    names, bounds, bias, gain, contact, rod_modes, rtol, warmup, compiled
+    names, bounds, bias, gain, gain_sigma, contact, rod_modes, rtol, warmup, compiled
         As :func:`xh_dae.estimation.fit`.
     options
         :class:`~xh_dae.estimation.OptimiserOptions` (its ``workers`` is ignored: each fit runs
@@ -118,6 +118,7 @@ class BatchSettings:
     bounds: dict = field(default_factory=dict)
     bias: bool = True
     gain: bool = True
+    gain_sigma: float | None = GAIN_SIGMA
     contact: tuple = MODEL_NUISANCE
     rod_modes: int = 4
     rtol: float = 1e-8
@@ -226,7 +227,7 @@ def fit_file(task: tuple[BatchSettings, FileItem]) -> dict:
                 opts = copy.copy(opts)
                 opts.workers = None
             result = fit(data, settings.params, settings.names, bounds=settings.bounds, bias=settings.bias,
-                         gain=settings.gain, contact=settings.contact,
+                         gain=settings.gain, gain_sigma=settings.gain_sigma, contact=settings.contact,
                          rod_modes=settings.rod_modes, rtol=settings.rtol, warmup=settings.warmup,
                          compiled=settings.compiled, options=opts, revolutions=settings.revolutions,
                          start_revolution=settings.start_revolution)

@@ -31,6 +31,16 @@ Kinds
     offset added to the model channel; ``gain:<channel>`` [-]: the sensor's gain, multiplying the
     model channel (an accelerometer's sensitivity is known to a few per cent only).
 
+Prior
+-----
+A parameter may carry a Gaussian prior centred on its initial value, ``prior_sigma`` [its SI
+unit]: the residual gains the row :math:`(x - x_0)/\sigma_p` (:mod:`~xh_dae.estimation.problem`).
+The sensor gains carry one by default, :data:`GAIN_SIGMA`: API 670 asks of a machinery-protection
+accelerometer a sensitivity within ±5 % of nominal at its test temperature, taken here as one
+standard deviation. Without it the gain of ``a_y3`` trades against d and m3 scaled together,
+and on short records χ² hardly changes along that valley (reports/estimation/discussion.md).
+A prior σ of ``None`` leaves the gains free.
+
 Roles
 -----
 A model parameter is a *target* (what the user asked for: d, m3, E·I by default) or a *contact*
@@ -73,6 +83,8 @@ MODEL_NUISANCE = CONTACT_NUISANCE + INERTIA_NUISANCE
 PHASE = "phase"
 BIAS_PREFIX = "bias:"
 GAIN_PREFIX = "gain:"
+#: standard deviation of the sensor gains' prior (module doc, "Prior"): API 670's ±5 % sensitivity tolerance
+GAIN_SIGMA = 0.05
 
 
 def contact_bounds(name: str, params) -> tuple[float, float]:
@@ -151,6 +163,9 @@ class FitParameter:
         Log transformation (bounded with ``lower > 0``).
     scale
         Scale of ``u`` for unbounded parameters.
+    prior_sigma
+        Standard deviation [SI] of a Gaussian prior centred on ``initial`` (module doc, "Prior");
+        ``None``: no prior.
     """
 
     name: str
@@ -163,6 +178,7 @@ class FitParameter:
     log: bool = False
     scale: float = 1.0
     description: str = ""
+    prior_sigma: float | None = None
 
     @property
     def bounded(self) -> bool:
@@ -200,8 +216,11 @@ class FitParameter:
         return (0.0, 1.0) if self.bounded else (-np.inf, np.inf)
 
     def describe(self) -> dict:
-        return {"role": self.role, "name": self.name, "unit": self.unit, "kind": self.kind, "initial": self.initial,
-                "bounds": [self.lower, self.upper], "transform": "log" if self.log else "linear"}
+        out = {"role": self.role, "name": self.name, "unit": self.unit, "kind": self.kind, "initial": self.initial,
+               "bounds": [self.lower, self.upper], "transform": "log" if self.log else "linear"}
+        if self.prior_sigma is not None:
+            out["prior"] = {"kind": "gaussian", "mean": self.initial, "sigma": self.prior_sigma}
+        return out
 
 
 def parse_bounds(items: Sequence[str] | None) -> dict[str, tuple[float, float]]:
@@ -270,6 +289,8 @@ class ParameterVector:
     phase, biases, gains
         Add the nuisance phase, a bias for each channel in ``biases`` and a gain for each
         channel in ``gains``.
+    gain_sigma
+        Standard deviation of the gains' prior around 1 (module doc, "Prior"); ``None``: none.
     contact
         Model parameters among ``names`` fitted as nuisance: role ``"inertia"`` for those in
         :data:`INERTIA_NUISANCE`, ``"contact"`` for the others.
@@ -283,7 +304,7 @@ class ParameterVector:
                  initial: Mapping | None = None, phase: bool = False,
                  biases: Sequence[str] = (), phase_initial: float = 0.0,
                  bias_scales: Mapping | None = None, gains: Sequence[str] = (),
-                 contact: Sequence[str] = ()):
+                 contact: Sequence[str] = (), gain_sigma: float | None = None):
         self.params = params
         bounds = dict(bounds or {})
         initial = dict(initial or {})
@@ -308,7 +329,7 @@ class ParameterVector:
                                            description=f"sensor offset of {ch}"))
         for ch in gains:
             self.items.append(FitParameter(GAIN_PREFIX + ch, "1", 1.0, -np.inf, np.inf,
-                                           kind="nuisance", scale=0.1,
+                                           kind="nuisance", scale=0.1, prior_sigma=gain_sigma,
                                            description=f"sensor gain of {ch}"))
         # crosshead_mass follows reciprocating_mass unless given or fitted itself
         given = params.given()

@@ -15,6 +15,10 @@ optional sensor gain (1 when not fitted) and
 second-difference estimator :func:`noise_level` (so channels of different size and noise get
 their statistical weight, and :math:`\sum r^2 \approx n` at the optimum).
 
+After the channels come one row per parameter with a Gaussian prior (the sensor gains by
+default, :mod:`~xh_dae.estimation.parameters`, "Prior"): :math:`r_k = (x_k - x_{k,0})/\sigma_k`,
+the penalty of a maximum a-posteriori fit. These rows are never band-limited.
+
 A keyphasor record's model is driven by the measured crank angle
 (:class:`~xh_dae.physics.drive.SplineDrive`) and simulated at the samples' own times, not folded.
 
@@ -161,6 +165,13 @@ class Problem:
             self.sigma[c] = max(self.sigma[c], 1e-6 * rms)
         self.y = np.concatenate([dataset.channels[c] for c in self.channels])
         self.w = np.concatenate([np.full(dataset.n, 1.0 / self.sigma[c]) for c in self.channels])
+        #: (index, mean, sigma) of each parameter with a prior: its residual row follows the channels
+        self.priors = [(i, it.initial, float(it.prior_sigma)) for i, it in enumerate(pvec.items)
+                       if it.prior_sigma is not None]
+        for i, _, sd in self.priors:
+            if not (math.isfinite(sd) and sd > 0):
+                raise UsageError(f"the prior of {pvec.items[i].name} has standard deviation {sd:g}",
+                                 "give a finite standard deviation > 0, or no prior")
         self.jacobian_method = jacobian
         self.fd_step = float(fd_step)
         self.workers = workers
@@ -188,18 +199,29 @@ class Problem:
         self._cache.clear()
 
     def band_limit(self, x: np.ndarray) -> np.ndarray:
-        """The residual-shaped ``x`` (a vector or columns) through the residual's filter."""
+        """The residual-shaped ``x`` (a vector or columns) through the residual's filter (prior rows as they are)."""
         if self._sos is None:
             return x
         n = self.data.n
-        out = np.empty_like(x)
+        out = x.copy()
         for k in range(len(self.channels)):
             out[k * n:(k + 1) * n] = sosfiltfilt(self._sos, x[k * n:(k + 1) * n], axis=0)
         return out
 
     @property
     def n_residuals(self) -> int:
-        return self.y.size
+        """Rows of the residual: the channels' samples, then the priors."""
+        return self.y.size + len(self.priors)
+
+    def prior_residual(self, values: dict) -> np.ndarray:
+        """The prior rows :math:`(x - x_0)/\\sigma` at fitted ``values`` (module doc)."""
+        names = [self.pvec.items[i].name for i, _, _ in self.priors]
+        return np.array([(values[n] - mean) / sd for n, (_, mean, sd) in zip(names, self.priors)])
+
+    def _residual(self, model: dict, values: dict, band: bool = True) -> np.ndarray:
+        """The weighted residual of sensor-side ``model`` channels: the channels (band-limited if ``band``), the priors."""
+        r = (self._stack(model) - self.y) * self.w
+        return np.concatenate([self.band_limit(r) if band else r, self.prior_residual(values)])
 
     def angles(self, values: dict) -> np.ndarray:
         """Crank angles [rad] of the samples at fitted ``values``."""
@@ -251,7 +273,7 @@ class Problem:
             return self._cache[key]
         try:
             model, rate = self.model_channels(u, rates=rates)
-            r = self.band_limit((self._stack(model) - self.y) * self.w)
+            r = self._residual(model, self.pvec.values(u))
             if not np.all(np.isfinite(r)):
                 raise SolverError("the simulation returned NaN/Inf", "check the parameter values")
             ev = Evaluation(u, r, True, model, rate)
@@ -279,7 +301,7 @@ class Problem:
     def full_residual(self, u) -> np.ndarray:
         """The weighted residual at ``u`` over the full band, whatever :meth:`set_lowpass` set (no new simulation)."""
         ev = self.evaluate(u)
-        return (self._stack(ev.model) - self.y) * self.w if ev.ok else ev.r
+        return self._residual(ev.model, self.pvec.values(ev.u), band=False) if ev.ok else ev.r
 
     def full_cost(self, u) -> float:
         """½ Σ r² over the full band (χ² and model adequacy are judged on it)."""
@@ -338,10 +360,10 @@ class Problem:
                 J[:, phys] = self.band_limit(self._sensitivity_columns(u, values, phys, dxdu))
             else:
                 J[:, phys] = self._fd_columns(u, base, phys)  # differences of band-limited residuals
-        n = self.data.n
+        n, nd = self.data.n, self.y.size
         for i, it in enumerate(self.pvec.items):
             if it.name == PHASE:
-                J[:, i] = self._stack(base.rates) / self.omega * self.w * dxdu[i]
+                J[:nd, i] = self._stack(base.rates) / self.omega * self.w * dxdu[i]
             elif it.name.startswith(BIAS_PREFIX):
                 c = self.channels.index(it.name[len(BIAS_PREFIX):])
                 J[c * n:(c + 1) * n, i] = self.w[c * n:(c + 1) * n] * dxdu[i]
@@ -353,6 +375,8 @@ class Problem:
         nuisance = [i for i, it in enumerate(self.pvec.items) if it.kind == "nuisance"]
         if nuisance:
             J[:, nuisance] = self.band_limit(J[:, nuisance])
+        for k, (i, _, sd) in enumerate(self.priors):  # ∂r_prior/∂u
+            J[nd + k, i] = dxdu[i] / sd
         self.counters.jacobians += 1
         self.counters.jacobian_s += time.perf_counter() - t0
         return J
@@ -398,7 +422,7 @@ class Problem:
             _, inv = self._fold(values)
             if pr.ok:
                 model = self.observed({c: pr.value[c] for c in self.channels}, values, inv)
-                out.append(Evaluation(v, self.band_limit((self._stack(model) - self.y) * self.w), True, model))
+                out.append(Evaluation(v, self._residual(model, values), True, model))
             else:
                 self.counters.failures += 1
                 log.warning("simulation failed on a worker: %s", pr.error)
@@ -441,7 +465,7 @@ class Problem:
             col = np.concatenate([values.get(GAIN_PREFIX + c, 1.0) * sum(out.sensitivities[c][:, j] * f
                                                                          for j, f in links)[inv]
                                   for c in self.channels])
-            cols[:, k] = col * self.w * dxdu[i]
+            cols[:self.y.size, k] = col * self.w * dxdu[i]
         return cols
 
     def close(self) -> None:

@@ -144,7 +144,9 @@ def _inverse(A: np.ndarray) -> np.ndarray:
 def sandwich_covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], lag: int) -> np.ndarray:
     """Newey–West ``Cov(u)`` (module doc) with a Bartlett window of ``lag`` samples.
 
-    ``blocks`` are the channels' rows, each the same samples in time order.
+    ``blocks`` are the channels' rows, each the same samples in time order. Rows outside them
+    (the priors' pseudo-observations, of unit variance and independent of the noise) add their
+    information :math:`J_k^T J_k` to the meat.
     """
     n, p = J.shape
     scores = sum(J[b] * r[b][:, None] for b in blocks)
@@ -152,6 +154,10 @@ def sandwich_covariance(J: np.ndarray, r: np.ndarray, blocks: list[slice], lag: 
     for lg in range(1, min(int(lag), scores.shape[0] - 1) + 1):
         g = scores[lg:].T @ scores[:-lg]
         M += (1.0 - lg / (lag + 1.0)) * (g + g.T)
+    inside = np.zeros(n, dtype=bool)
+    for b in blocks:
+        inside[b] = True
+    M += J[~inside].T @ J[~inside]
     Binv = _inverse(J.T @ J)
     return Binv @ M @ Binv * (n / max(n - p, 1))
 

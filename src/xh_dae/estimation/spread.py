@@ -205,6 +205,9 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
         params = params.updated(contact)
     biases = [k[len(BIAS_PREFIX):] for k in values if k.startswith(BIAS_PREFIX)]
     gains = [k[len(GAIN_PREFIX):] for k in values if k.startswith(GAIN_PREFIX)]
+    # the blocks' gains carry the main fit's prior
+    gain_sigma = next((d["prior"]["sigma"] for d in result.settings.get("parameters", [])
+                       if d["name"].startswith(GAIN_PREFIX) and "prior" in d), None)
     sim_settings = result.settings.get("simulation", {})
     sim = simulator or Simulator(params, rod_modes=rod_modes, rtol=sim_settings.get("rtol", 1e-8),
                                  warmup=sim_settings.get("warmup_revolutions", 1),
@@ -222,7 +225,7 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
             phase0 = math.remainder(extra[PHASE] + omega * (float(data.time[0]) - t_ref), 2 * math.pi)
         scales = {c: float(np.sqrt(np.mean(v ** 2))) for c, v in data.channels.items()}
         pv = ParameterVector(params, names, bounds=bounds, initial=physical, phase=has_phase, biases=biases,
-                             phase_initial=phase0, bias_scales=scales, gains=gains)
+                             phase_initial=phase0, bias_scales=scales, gains=gains, gain_sigma=gain_sigma)
         u = pv.to_u({**pv.values(pv.u0()), **{BIAS_PREFIX + b: extra[BIAS_PREFIX + b] for b in biases},
                      **{GAIN_PREFIX + g: extra[GAIN_PREFIX + g] for g in gains}})
         return pv, u
@@ -258,7 +261,8 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
     phys = [i for i, it in enumerate(pvec.items) if it.kind != "nuisance"]
     for k, block in zip(starts, blocks):
         t0 = time.perf_counter()
-        rows = np.concatenate([np.arange(offset, offset + block.n) + c * N for c in range(n_ch)])
+        rows = np.concatenate([np.arange(offset, offset + block.n) + c * N for c in range(n_ch)]
+                              + [np.arange(N * n_ch, r.size)])  # and the priors' rows
         offset += block.n
         Jb, rb = J[rows], r[rows]
         if opts.loss != "linear":  # robust loss: IRLS weights at the estimate

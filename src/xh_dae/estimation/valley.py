@@ -20,7 +20,8 @@ vertical inertia force scales with both), and a neighbour that keeps them can en
 wrong basin even at the truth's E·I; it comes second because on a short record the reset point
 can lie far from every basin the fitted nuisances lead to. The lower of the two
 neighbours, if lower than the minimum, becomes the minimum, and the walk goes on in the direction
-the move changed E·I. Both are tried because a start between two basins can have a lower
+the move changed E·I (in the direction of the neighbour's factor when the move changed E·I by
+less than half a step, ``ratio`` to the power ½: then the move says nothing of a direction). Both are tried because a start between two basins can have a lower
 neighbour on each side, and the first one tried may lead away from the truth; the direction
 comes from the move, not from the neighbour's side, because the fit from a neighbour can end on
 the other side of the minimum. Where neither is lower, the other valley points of
@@ -126,6 +127,19 @@ def neighbour(pvec, u: np.ndarray, factor: float, reset: bool = False) -> np.nda
     return np.clip(v, lo_u, hi_u)
 
 
+def move_direction(ei_from: float, ei_to: float, factor: float, ratio: float) -> int:
+    """The walk's direction after a move from E·I ``ei_from`` to ``ei_to`` found from the neighbour at ``factor``.
+
+    +1 (up in E·I) or −1: the sign of the move, or of ``log factor`` when the move changed E·I
+    by less than half a step, :math:`|\\ln(EI_{to}/EI_{from})| < \\tfrac12 \\ln(\\mathrm{ratio})`
+    (module doc).
+    """
+    change = math.log(ei_to / ei_from)
+    if abs(change) < 0.5 * math.log(ratio):
+        return 1 if factor > 1 else -1
+    return 1 if change > 0 else -1
+
+
 def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop_cost: float = 0.0):
     """Walk along the rod-preload valley from the fitted minimum ``res`` (module doc).
 
@@ -199,34 +213,34 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     found = []
     for k in o.exponents:
         for sign in (1, -1):
-            got = attempt(o.ratio ** (sign * k))
+            factor = o.ratio ** (sign * k)
+            got = attempt(factor)
             if got is not None:
-                found.append((got[1], got[0]))
+                found.append((got[1], got[0], factor))
                 if got[1] <= stop_cost:
                     break
         if found:
             break
 
-    def moved(new):
-        """The sign of the move from ``best`` to ``new`` in E·I: the walk's direction on."""
-        return 1 if pvec.values(new.x)[STIFFNESS] > pvec.values(best.x)[STIFFNESS] else -1
-
     moves, direction = 0, None
     if found:
-        cost, trial = min(found, key=lambda t: t[0])
-        direction = moved(trial)
+        cost, trial, factor = min(found, key=lambda t: t[0])
+        direction = move_direction(pvec.values(best.x)[STIFFNESS], pvec.values(trial.x)[STIFFNESS], factor,
+                                   o.ratio)
         best, best_cost, moves = trial, cost, 1
     while direction is not None and best_cost > stop_cost:
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
         for k in o.exponents:  # on in the direction of the last move
-            got = attempt(o.ratio ** (direction * k))
+            factor = o.ratio ** (direction * k)
+            got = attempt(factor)
             if got is not None:
                 break
         if got is None:
             break
-        direction = moved(got[0])
+        direction = move_direction(pvec.values(best.x)[STIFFNESS], pvec.values(got[0].x)[STIFFNESS], factor,
+                                   o.ratio)
         best, best_cost = got
         moves += 1
     report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moves > 0, "held": held,
