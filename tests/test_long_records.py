@@ -269,7 +269,8 @@ def test_a_long_record_is_not_simulated_whole(long_record, monkeypatch):
     with pytest.raises(RuntimeError, match="stop after one residual"):
         fit(data, params)
     problem = seen["problem"]
-    assert problem.data.n == 2 * 2400 and problem.n_residuals == 2 * 2 * 2400
+    # 2 channels x the window's 4 800 samples, then one prior row per channel's gain
+    assert problem.data.n == 2 * 2400 and problem.n_residuals == 2 * 2 * 2400 + 2
     assert sizes and max(sizes) <= 2 * 2400  # the folded grid of the window, no more
     with pytest.raises(RuntimeError):
         fit(data, params, revolutions=3, start_revolution=100)
@@ -325,7 +326,7 @@ def test_xh_fit_window_options_and_spread_in_fit_json(tmp_path, capsys):
     summary = json.loads((out / "fit.json").read_text())
     win = summary["dataset"]["window"]
     assert (win["first_sample"], win["samples"], win["record_samples"]) == (1200, 2400, 6000)
-    assert summary["n_residuals"] == 2 * 2400
+    assert summary["n_residuals"] == 2 * 2400 + 2  # 2 channels x 2 400 samples, a gain prior row each
     assert summary["configuration"]["revolutions"] == "2" and summary["configuration"]["start_revolution"] == 1
     sp = summary["d_spread"]
     assert [b["start_revolution"] for b in sp["blocks"]] == [0, 2, 4] and sp["blocks_fitted"] == 3

@@ -131,7 +131,8 @@ def build_parser():
                         "per cent)")
     f.add_argument("--gain-sigma", dest="gain_sigma", type=_gain_sigma, default=None, metavar="S",
                    help="standard deviation of the gains' Gaussian prior around 1 (default 0.05: API 670's "
-                        "+-5 %% sensitivity tolerance; smaller for a sensor calibrated on site); 'none': no prior, "
+                        "+-5 %% sensitivity tolerance at 20-30 C; smaller for a sensor calibrated on site, up to 0.2 "
+                        "for one hot and calibrated only at room temperature); 'none': no prior, "
                         "the data alone fix the gains")
     f.add_argument("--contact", choices=("fit", "fixed"), default="fit",
                    help="fit: estimate the guide contact's restitution, clearance and stiffness as nuisance parameters "
