@@ -20,6 +20,10 @@ from xh_dae.cli.batch_files import find_files, folder_names
 
 PNG = b"\x89PNG\r\n\x1a\n"
 INERTIA = math.pi * 0.05 ** 4 / 64  # default rod_diameter 0.05 m
+# The records come from the fit's own model, so its contact and crosshead-mass nuisances are held
+# (xh-fit --contact fixed --crosshead-mass tied): the batch plumbing is under test here, the
+# nuisances' effect is the mismatch study's; a fit takes ~1/3 of the default's time.
+SAME_MODEL = ["--contact", "fixed", "--crosshead-mass", "tied"]
 TRUTHS = {"good_a": {"subsidence": 1.5e-4, "reciprocating_mass": 64.0, "rod_youngs_modulus": 2.1e11},
           "good_b": {"subsidence": 3.0e-4, "reciprocating_mass": 58.0, "rod_youngs_modulus": 1.9e11}}
 
@@ -46,7 +50,7 @@ def _fleet_csv(out):
 def serial(fleet, tmp_path_factory):
     """The good files fitted serially in this process: the reference of the cluster run."""
     out = tmp_path_factory.mktemp("serial") / "out"
-    code = fit_main(["--batch", str(fleet / "good_*.csv"), "--out", str(out), "--workers", "0", "-q"])
+    code = fit_main(["--batch", str(fleet / "good_*.csv"), "--out", str(out), "--workers", "0", "-q", *SAME_MODEL])
     return code, out
 
 
@@ -83,7 +87,8 @@ def test_cluster_batch_equals_serial_and_bad_files_do_not_stop_it(fleet, serial,
     """Two Dask worker processes: the same rows as the serial batch; the bad files are rows with
     status 'bad data' and their error, the good ones are fitted; exit 1 (not every file ok)."""
     out = tmp_path / "cluster"
-    code = fit_main(["--batch", str(fleet / "*.csv"), "--out", str(out), "--workers", "2", "--no-plots"])
+    code = fit_main(["--batch", str(fleet / "*.csv"), "--out", str(out), "--workers", "2", "--no-plots",
+                     *SAME_MODEL])
     text = capsys.readouterr().out
     assert code == 1
     assert "2 ok, 2 bad data" in text and "2 worker(s) (local-cluster)" in text

@@ -259,17 +259,18 @@ def test_robust_loss_resists_outliers(params, truth_set):
     a_y3. Plain least squares survives it only by widening its intervals (its residual variance
     grows ~30x); soft_l1 (threshold 3 sigma, IRLS-weighted covariance with a MAD scale) keeps the
     precision of the clean record and stays within 4 standard errors of the truth. Started at
-    the truth without the initialisation (the loss, not the search, is under test). Also guards the
+    the truth without the initialisation and with the model nuisances held (``contact=()``: the
+    record is the fit's own model's; the loss, not the search, is under test). Also guards the
     model-error widening against counting the outliers: it must use the robust χ² (a CI run of
     e09df58 widened the soft_l1 intervals 4-fold from the plain χ²)."""
     table, truth = synthesize(truth_set, noise=0.02, seed=11, cycles=1, crank_angle=True)
     opts = {loss: OptimiserOptions(loss=loss, init=InitOptions(enabled=False)) for loss in ("linear", "soft_l1")}
-    clean = fit(load_dataset(table, period=PERIOD), truth_set, options=opts["linear"])
+    clean = fit(load_dataset(table, period=PERIOD), truth_set, contact=(), options=opts["linear"])
     sigma = truth["noise_sigma_m_s2"]["a_y3 [m/s^2]"]
     table.loc[600:639, "a_y3 [m/s^2]"] += 30 * sigma
     ds = load_dataset(table, period=PERIOD)
-    plain = fit(ds, truth_set, options=opts["linear"])
-    robust = fit(ds, truth_set, options=opts["soft_l1"])
+    plain = fit(ds, truth_set, contact=(), options=opts["linear"])
+    robust = fit(ds, truth_set, contact=(), options=opts["soft_l1"])
     t = _truth_values()
     for n in t:
         se0 = clean.estimates[n].stderr
