@@ -483,7 +483,7 @@ def test_dae_matches_event_driven_reference(case):
         assert worst <= ANGLE_TOL_DEG, (case, kind, worst, out["ref"][kind], out["dae"][kind])
     assert abs(out["rms"][2]) <= RMS_TOL, (case, out["rms"])
     # stricter than the target, and the one that sees the old lagging memory (1.4 % on the
-    # default set at 19952ab, where the RMS values themselves differed by only 0.1 %): the RMS of
+    # default set with the lagging memory, where the RMS values themselves differed by only 0.1 %): the RMS of
     # the difference of the two a_y3 signals on the DAE's output grid, relative to their RMS
     assert out["rms"][3] <= RMS_TOL, (case, out["rms"])
 

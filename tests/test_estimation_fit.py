@@ -261,8 +261,8 @@ def test_robust_loss_resists_outliers(params, truth_set):
     precision of the clean record and stays within 4 standard errors of the truth. Started at
     the truth without the initialisation and with the model nuisances held (``contact=()``: the
     record is the fit's own model's; the loss, not the search, is under test). Also guards the
-    model-error widening against counting the outliers: it must use the robust χ² (a CI run of
-    e09df58 widened the soft_l1 intervals 4-fold from the plain χ²)."""
+    model-error widening against counting the outliers: it must use the robust χ² (widened from the
+    plain χ², the soft_l1 intervals were once 4 times too wide)."""
     table, truth = synthesize(truth_set, noise=0.02, seed=11, cycles=1, crank_angle=True)
     opts = {loss: OptimiserOptions(loss=loss, init=InitOptions(enabled=False)) for loss in ("linear", "soft_l1")}
     clean = fit(load_dataset(table, period=PERIOD), truth_set, contact=(), options=opts["linear"])

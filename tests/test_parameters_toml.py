@@ -58,8 +58,8 @@ def test_to_toml_round_trips_through_tomllib_and_the_loader(doc):
         assert written == {k: v for k, v in ps.items() if v is not None}
         assert bounds == {k: list(b) for k, b in ps.bounds.items()}
         assert bounds["subsidence"] == doc["bounds"]["subsidence"]
-        assert meta["name"] == doc["meta"]["name"] and meta["description"] == doc["meta"]["description"]
-        assert "notes" not in meta  # [meta] keeps its text fields only
+        assert meta == ps.meta  # the user's [meta] over the base set's (its sources list)
+        assert {k: meta[k] for k in doc["meta"]} == doc["meta"]  # nested tables included
         again_path = Path(tmp) / "params.toml"
         again_path.write_text(text, encoding="utf-8")
         again = load_parameter_set(again_path)

@@ -289,9 +289,10 @@ def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
 
     Written next to every result (``params.toml``) so that a run can be reproduced with
     ``--params params.toml``. One ``key = value`` line per given parameter with its unit as a
-    comment, then ``[bounds]`` as ``key = [lo, hi]``, the pressure card and the text fields of
-    ``[meta]``. A pressure card is written as a ``[pressure_card]`` table: its file
-    (``card_path`` if given, e.g. a copy next to the TOML file, else its source) with the units
+    comment, then ``[bounds]`` as ``key = [lo, hi]``, the pressure card and ``[meta]`` (its
+    strings, lists and nested tables; an entry TOML cannot hold is left out). A pressure card is
+    written as a ``[pressure_card]`` table: its file (``card_path`` if given, e.g. a copy next to
+    the TOML file, else its source) with the units
     and the file's SHA-256, or its values inline when it was not read from a file. Every key and
     string is written by tomli-w, so any string (a multi-line description, quotes, non-ASCII)
     reads back unchanged; the layout is written here because tomli-w has no comments and puts
@@ -322,7 +323,17 @@ def to_toml(ps: ParameterSet, card_path: str | None = None) -> str:
             lines += [f"crank_angle_deg = {arr(np.degrees(card.theta))}", f"p_head_Pa = {arr(card.p_head)}"]
             if card.double_acting:
                 lines.append(f"p_crank_Pa = {arr(card.p_crank)}")
-    meta = {k: v for k, v in ps.meta.items() if isinstance(v, str)}
-    if meta:
-        lines += ["", "[meta]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in meta.items()]
+    meta = {k: v for k, v in ps.meta.items() if _writable(v)}
+    if meta:  # last: tomli-w writes nested tables as [meta.x] sections after the keys
+        lines += ["", tomli_w.dumps({"meta": meta}).rstrip("\n")]
     return "\n".join(lines) + "\n"
+
+
+def _writable(value) -> bool:
+    """Whether tomli-w can write ``value`` (a metadata entry set in code may hold e.g. ``None``,
+    which TOML has no literal for; such an entry is left out of ``params.toml``)."""
+    try:
+        tomli_w.dumps({"v": value})
+    except (TypeError, ValueError):
+        return False
+    return True
