@@ -18,9 +18,11 @@ import argparse
 import logging
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from .._version import version_string
-from ..errors import EXIT_CODES, EXIT_USAGE, UsageError, XhError
+from ..errors import EXIT_CODES, EXIT_USAGE, DataError, UsageError, XhError
+from ..io import atomic_path, to_json
 
 log = logging.getLogger("xh_dae")
 
@@ -158,8 +160,6 @@ def resolve_parameters(args: argparse.Namespace):
 
 def emit(args: argparse.Namespace, summary: dict, line: str) -> None:
     """Print the result: one JSON object with ``--json``, else the one-line summary."""
-    from ..io import to_json
-
     if getattr(args, "json", False):
         print(to_json(summary, indent=None))
     else:
@@ -193,7 +193,6 @@ def apply_pressure_card(args: argparse.Namespace, params):
         if getattr(args, "pressure_units", None) is not None:
             raise UsageError("--pressure-units needs --pressure-card", "give the card: --pressure-card FILE.csv")
         return params
-    from ..errors import DataError
     from ..physics.pressure_card import PressureCard
 
     card = PressureCard.from_csv(args.pressure_card, args.pressure_units)
@@ -214,10 +213,6 @@ def copy_pressure_card(params, out_dir) -> str | None:
 
     So that the results folder reproduces the run by itself (``--params out_dir/params.toml``).
     """
-    from pathlib import Path
-
-    from ..io import atomic_path
-
     card = params.get("pressure_card")
     if card is None or not card.source or not Path(card.source).is_file():
         return None

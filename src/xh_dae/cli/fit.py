@@ -66,8 +66,10 @@ import logging
 import math
 import sys
 import time
+from pathlib import Path
 
-from ..errors import SolverError, UsageError
+from ..errors import DataError, SolverError, UsageError
+from ..io import prepare_output_dir, save_figure, write_json
 from . import common
 
 log = logging.getLogger(__name__)
@@ -342,7 +344,6 @@ def _run_single(args) -> int:
     from ..estimation import fit, load_dataset
     from ..estimation.batch import fit_summary
     from ..estimation.dataset import parse_channel_map
-    from ..io import prepare_output_dir, save_figure, write_json
     from ..physics.kinematics import crank_speed
 
     from ..estimation.spread import SpreadOptions
@@ -447,12 +448,8 @@ def _report(args, payload: dict, text: str, out) -> None:
 
 
 def _run_batch(args) -> int:
-    from pathlib import Path
-
-    from ..errors import DataError
     from ..estimation.batch import BatchSettings, batch_checkpoint, run_batch
     from ..estimation.dataset import parse_channel_map
-    from ..io import prepare_output_dir
     from ..progress import ProgressBar
     from .batch_files import find_files, read_items, write_batch
 
@@ -522,8 +519,6 @@ def _fleet_text(batch) -> str:
              + ", ".join(f"{v} {k}" for k, v in batch.counts.items())
              + f"; {batch.wall_s:.1f} s on {batch.runner.get('workers')} worker(s) ({batch.runner.get('mode')})"]
     lines.append(f"  {'file':<32} {'status':<15} {'d [mm]':>10} {'95 % interval [mm]':>23} {'chi2':>6}  error")
-    from pathlib import Path
-
     for r in batch.rows:
         e = r["estimates"].get("subsidence")
         d = f"{e['value'] * 1e3:10.5f}" if e else f"{'-':>10}"

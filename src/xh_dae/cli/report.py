@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 import time
 from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import DataError, UsageError
+from ..io import prepare_output_dir
 from . import common
 
 log = logging.getLogger(__name__)
@@ -87,7 +89,6 @@ def _add_paper(sub, shared) -> None:
 
 
 def _run_paper(args) -> int:
-    from ..io import prepare_output_dir
     from ..reports.paper import build_paper_report, compute_paper_data
 
     common.check_dpi(args.dpi, 110)
@@ -177,10 +178,7 @@ def _add_sensitivity(sub, shared) -> None:
 
 
 def _run_sensitivity(args) -> int:
-    import math
-
     from ..analysis.sensitivity import compute_sensitivity
-    from ..io import prepare_output_dir
     from ..progress import ProgressBar
     from ..reports.sensitivity import build_sensitivity_report
     from .sensitivity_options import CLI_NAMES, check_sensitivity_options
@@ -260,12 +258,9 @@ def _add_monitor(sub, shared) -> None:
 
 
 def _run_monitor(args) -> int:
-    import math
-
     from ..analysis.monitor import compute_monitor
     from ..analysis.segments import read_segment_limits
     from ..estimation.dataset import channel_label, load_dataset, parse_channel_map
-    from ..io import prepare_output_dir
     from ..physics.kinematics import crank_speed
     from ..reports.fit_file import load_fit_file
     from ..reports.monitor import build_monitor_report
@@ -370,11 +365,7 @@ def _add_trend(sub, shared) -> None:
 
 
 def _run_trend(args) -> int:
-    import math
-
-    from ..errors import DataError
     from ..estimation.series import GROUP_SOURCES, TIMESTAMP_SOURCES, parse_source, read_points, resolve
-    from ..io import prepare_output_dir
     from ..reports.trend import DAY, build_trend_report, compute_trend
 
     common.check_dpi(args.dpi, 120)

@@ -17,7 +17,9 @@ import logging
 import sys
 import time
 
+from .._version import __version__
 from ..errors import UsageError
+from ..io import prepare_output_dir, save_figure, write_csv, write_json, write_text
 from . import common
 
 log = logging.getLogger(__name__)
@@ -60,8 +62,6 @@ def build_parser():
 
 
 def _run(args) -> int:
-    from .. import __version__
-    from ..io import prepare_output_dir, save_figure, write_csv, write_json, write_text
     from ..models.quasi_static import QuasiStaticModel
     from ..parameters import to_toml
 

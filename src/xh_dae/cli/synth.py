@@ -33,7 +33,9 @@ import math
 import sys
 from pathlib import Path
 
+from .._version import __version__
 from ..errors import UsageError
+from ..io import write_csv, write_json
 from . import common
 
 log = logging.getLogger(__name__)
@@ -136,9 +138,7 @@ def truth_path(csv_path: Path) -> Path:
 
 
 def _run(args) -> int:
-    from .. import __version__
     from ..estimation.synth import synthesize
-    from ..io import write_csv, write_json
 
     out = Path(args.out)
     start_time = None

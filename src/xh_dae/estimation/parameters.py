@@ -38,8 +38,9 @@ unit]: the residual gains the row :math:`(x - x_0)/\sigma_p` (:mod:`~xh_dae.esti
 The sensor gains carry one by default, :data:`GAIN_SIGMA`: API 670 asks of a machinery-protection
 accelerometer a sensitivity within ±5 % of nominal at its test temperature (20–30 °C), taken
 here as one standard deviation; over its operating range (−55 to 120 °C) it allows ±20 %, so a
-sensor far from room temperature and not recalibrated there wants a wider prior. Without it the gain of ``a_y3`` trades against d and m3 scaled together,
-and on short records χ² hardly changes along that valley (reports/estimation/discussion.md).
+sensor far from room temperature and not recalibrated there wants a wider prior. Without it the
+gain of ``a_y3`` trades against d and m3 scaled together, and on short records χ² hardly
+changes along that valley (reports/estimation/discussion.md).
 A prior σ of ``None`` leaves the gains free.
 
 Roles
