@@ -264,7 +264,10 @@ def test_robust_loss_resists_outliers(params, truth_set):
     model-error widening against counting the outliers: it must use the robust χ² (widened from the
     plain χ², the soft_l1 intervals were once 4 times too wide)."""
     table, truth = synthesize(truth_set, noise=0.02, seed=11, cycles=1, crank_angle=True)
-    opts = {loss: OptimiserOptions(loss=loss, init=InitOptions(enabled=False)) for loss in ("linear", "soft_l1")}
+    # accept_chi2 1e6: no valley walk (the outliers' misfit is not a wrong basin; the walk took
+    # 80-95 s a fit and cannot change what is asserted, which the 4-standard-error check guards)
+    opts = {loss: OptimiserOptions(loss=loss, init=InitOptions(enabled=False), accept_chi2=1e6)
+            for loss in ("linear", "soft_l1")}
     clean = fit(load_dataset(table, period=PERIOD), truth_set, contact=(), options=opts["linear"])
     sigma = truth["noise_sigma_m_s2"]["a_y3 [m/s^2]"]
     table.loc[600:639, "a_y3 [m/s^2]"] += 30 * sigma

@@ -21,8 +21,9 @@ wrong basin even at the truth's E·I; it comes second because on a short record 
 can lie far from every basin the fitted nuisances lead to. The lower of the two
 neighbours, if lower than the minimum, becomes the minimum, and the walk goes on in the direction
 the move changed E·I (in the direction of the neighbour's factor when the move changed E·I by
-less than half a step, ``ratio`` to the power ½: then the move says nothing of a direction). Both are tried because a start between two basins can have a lower
-neighbour on each side, and the first one tried may lead away from the truth; the direction
+less than half a step, ``ratio`` to the power ½: then the move says nothing of a direction).
+Both are tried because a start between two basins can have a lower neighbour on each side, and
+the first one tried may lead away from the truth; the direction
 comes from the move, not from the neighbour's side, because the fit from a neighbour can end on
 the other side of the minimum. Where neither is lower, the other valley points of
 :attr:`WalkOptions.exponents` are tried (``ratio`` to the powers ½ and 2), since the spacing of
