@@ -110,8 +110,16 @@ def test_gain_sigma_option(capsys):
     assert cli_fit._gain_prior(parser.parse_args(["x.csv", "--gain-sigma", "none"])) is None
     # the help states the library's default
     assert f"default {GAIN_SIGMA:g}:" in " ".join(parser.format_help().split())
-    for bad in ("0", "-0.1", "nan", "abc"):
+    # no gains fitted: no prior, and none recorded in fit.json's configuration
+    assert cli_fit._gain_prior(parser.parse_args(["x.csv", "--no-gain"])) is None
+    # outside [1e-4, 1] (cli_fit.GAIN_SIGMA_RANGE): 1e-320 once reached the fit and failed there as
+    # "the simulation returned NaN/Inf"; inf is no standard deviation ('none' says no prior)
+    for bad in ("0", "-0.1", "nan", "abc", "inf", "1e-320", "2"):
         with pytest.raises(SystemExit) as e:  # argparse's usage error: exit 2, as every usage error
             cli_fit.main(["x.csv", "--gain-sigma", bad])
         assert e.value.code == 2
         assert "--gain-sigma" in capsys.readouterr().err
+    # a prior for gains that are held: a usage error naming both options (exit 2), before any file is read
+    assert cli_fit.main(["x.csv", "--no-gain", "--gain-sigma", "0.02"]) == 2
+    err = capsys.readouterr().err
+    assert "--gain-sigma" in err and "--no-gain" in err

@@ -134,8 +134,9 @@ def build_parser():
     f.add_argument("--gain-sigma", dest="gain_sigma", type=_gain_sigma, default=None, metavar="S",
                    help="standard deviation of the gains' Gaussian prior around 1 (default 0.05: API 670's "
                         "+-5 %% sensitivity tolerance at 20-30 C; smaller for a sensor calibrated on site, up to 0.2 "
-                        "for one hot and calibrated only at room temperature); 'none': no prior, "
-                        "the data alone fix the gains")
+                        "for one hot and calibrated only at room temperature; 1e-4 ... 1); 'none': no prior, "
+                        "the data alone fix the gains. With a robust --loss the prior rows are robustified "
+                        "too (beyond F_SCALE standard deviations)")
     f.add_argument("--contact", choices=("fit", "fixed"), default="fit",
                    help="fit: estimate the guide contact's restitution, clearance and stiffness as nuisance parameters "
                         "(default; they are never known for a real machine and bias the estimates when held "
@@ -237,25 +238,35 @@ def _scan(text: str) -> tuple[int, int]:
         raise UsageError(f"--scan {text!r} is not NLOADxNMASS", "for example --scan 7x4") from None
 
 
+#: the range of ``--gain-sigma``: below 1e-4 (0.01 %, finer than any calibration) the prior row
+#: (g - 1)/σ overflows the fit's steps; above 1 the prior says nothing ('none' says that)
+GAIN_SIGMA_RANGE = (1e-4, 1.0)
+
+
 def _gain_sigma(text: str) -> float:
-    """``--gain-sigma S``: a standard deviation > 0, or ``none`` (no prior: returned as inf)."""
-    if text.strip().lower() in ("none", "inf"):
+    """``--gain-sigma S``: a standard deviation in :data:`GAIN_SIGMA_RANGE`, or ``none`` (no prior:
+    returned as inf)."""
+    if text.strip().lower() == "none":
         return math.inf
+    lo, hi = GAIN_SIGMA_RANGE
     try:
         s = float(text)
-        if not (math.isfinite(s) and s > 0):
+        if not lo <= s <= hi:  # also rejects nan and inf
             raise ValueError
         return s
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a standard deviation > 0 or 'none' (for example "
-                                         "--gain-sigma 0.02 for a sensor calibrated on site, --gain-sigma none "
-                                         "for no prior)") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a standard deviation in [{lo:g}, {hi:g}] or 'none' "
+                                         "(for example --gain-sigma 0.02 for a sensor calibrated on site, "
+                                         "--gain-sigma none for no prior)") from None
 
 
 def _gain_prior(args) -> float | None:
-    """The gains' prior standard deviation (``--gain-sigma``; the library's default if not given, None: no prior)."""
+    """The gains' prior standard deviation (``--gain-sigma``; the library's default if not given;
+    None: no prior, or no gains fitted)."""
     from ..estimation.parameters import GAIN_SIGMA
 
+    if not args.gain:
+        return None
     s = GAIN_SIGMA if args.gain_sigma is None else args.gain_sigma
     return None if math.isinf(s) else s
 
@@ -278,6 +289,9 @@ def _options(args):
         raise UsageError("--warmup must be >= 0", "default 1")
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers {args.workers} must be >= 0", "0 or 1 runs serially; N starts N processes")
+    if args.gain_sigma is not None and not args.gain:
+        raise UsageError("--gain-sigma applies to fitted gains, and --no-gain holds them at 1",
+                         "drop one of the two")
     opts = OptimiserOptions(jacobian=args.jacobian, workers=None if args.batch else args.workers, loss=args.loss,
                             f_scale=args.f_scale, max_evaluations=args.max_evaluations, ci=args.ci,
                             chi2_max=args.chi2_max,

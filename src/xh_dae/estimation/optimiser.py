@@ -451,7 +451,7 @@ class Optimiser:
         chi2 = 2 * cost / max(n - p, 1)
         # does the fit explain the data? (the robust variance with a robust loss: outliers do not count)
         chi2_stat = chi2 if self.options.loss == "linear" else float(
-            sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / n)
+            sum(v * (b.stop - b.start) for v, b in zip(s2, blocks)) / sum(b.stop - b.start for b in blocks))
         widen = model_error_factor(chi2_stat, n - p, self.options.model_error) if self.options.ci != "profile" else 1.0
         if widen > 1.0:  # the bias the excess misfit can cause (result module doc, "Model error")
             cov_u = cov_u * widen ** 2

@@ -41,7 +41,10 @@ here as one standard deviation; over its operating range (−55 to 120 °C) it a
 sensor far from room temperature and not recalibrated there wants a wider prior. Without it the
 gain of ``a_y3`` trades against d and m3 scaled together, and on short records χ² hardly
 changes along that valley (reports/estimation/discussion.md).
-A prior σ of ``None`` leaves the gains free.
+A prior σ of ``None`` leaves the gains free. With a robust loss (``OptimiserOptions.loss``) the
+prior rows are robustified like the channels' rows, in the fit and in the covariance's IRLS
+weights alike: beyond ``f_scale`` prior standard deviations (15 % of gain at the defaults) the
+penalty grows like the loss's tails, not quadratically.
 
 Roles
 -----

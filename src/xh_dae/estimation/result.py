@@ -11,7 +11,8 @@ fit,
     \operatorname{Cov}(u) = \bigl(\tilde J^\mathsf{T} \tilde J\bigr)^{-1}, \quad
     \tilde J_{c} = J_{c} / s_c,
 
-so a channel whose noise was under- or over-estimated gets its actual scatter. Physical
+with :math:`n_c` a channel's rows and :math:`n` all rows (the priors' included), so a channel
+whose noise was under- or over-estimated gets its actual scatter. Physical
 covariances follow by the chain rule, :math:`\operatorname{Cov}(x) = D \operatorname{Cov}(u) D`
 with :math:`D = \operatorname{diag}(\partial x/\partial u)`. Standard errors are
 :math:`\sqrt{\operatorname{diag}}`; 95 % intervals are :math:`\hat u \pm t_{0.975, n-p}\,
@@ -294,7 +295,8 @@ class FitResult:
     residual_rms
         Channel -> RMS of measured − fitted [m/s²].
     chi2_reduced
-        Σ r² / (n − p) with the a-priori noise levels.
+        Σ r² / (n − p) with the a-priori noise levels; Σ and n include the priors' rows
+        (:mod:`~xh_dae.estimation.parameters`, "Prior").
     evaluations
         Simulations, Jacobians, failures and their times.
     wall_s

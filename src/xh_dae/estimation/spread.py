@@ -15,7 +15,8 @@ warm-started at the main estimate:
    blocks together.
 2. Each block's re-fit is one Gauss–Newton step from the main estimate on the block's rows of
    that residual and Jacobian, :math:`\Delta u_b = -(J_b^\mathsf{T} J_b)^{-1} J_b^\mathsf{T}
-   r_b`, with a phase and biases of its own (robust losses through their IRLS weights). The
+   r_b`, with a phase, biases and gains of its own (the gains with the main fit's prior rows;
+   robust losses through their IRLS weights). The
    blocks differ from the window by noise, i.e. by about a standard error, far inside the range
    where the residual is linear in ``u`` (the forward-difference step, 1e-4 of the bounded
    range, is larger); a block whose step is larger than :data:`LINEAR_STEP` in ``u`` (a
@@ -199,7 +200,8 @@ def block_spread(record: Dataset, params, result, names, *, bounds=None, options
     if not starts:
         return out
     values = {k: e.value for k, e in result.estimates.items()}
-    # contact nuisance parameters are held at the main fit's values, the sensor gains too
+    # contact nuisance parameters are held at the main fit's values; the sensor gains are
+    # fitted per block like the biases
     contact = {k: values[k] for k in MODEL_NUISANCE if k in values and k not in names}
     if contact:
         params = params.updated(contact)
