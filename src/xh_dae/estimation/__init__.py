@@ -33,14 +33,15 @@ from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "GAIN_SIGMA", "MODEL_NUISANCE", "Dataset", "FitParameter", "FitResult",
-           "InitOptions", "Initialiser",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "GAIN_SIGMA", "MODEL_NUISANCE", "Dataset", "FitParameter",
+           "FitResult", "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 
 
 def fit(data: Dataset, params, names=None, *, bounds=None, bias: bool = True, gain: bool = True,
-        gain_sigma: float | None = GAIN_SIGMA, contact=MODEL_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8, warmup: int = 1,
+        gain_sigma: float | None = GAIN_SIGMA, contact=MODEL_NUISANCE, rod_modes: int = 4, rtol: float = 1e-8,
+        warmup: int = 1,
         linear_solver: str | None = "qr", compiled="auto", options: OptimiserOptions | None = None,
         progress=None, revolutions=None, start_revolution: int | None = None) -> FitResult:
     """Fit ``names`` (default :data:`DEFAULT_FIT`) to ``data`` starting from ``params``.

@@ -219,7 +219,8 @@ class Problem:
         return np.array([(values[n] - mean) / sd for n, (_, mean, sd) in zip(names, self.priors)])
 
     def _residual(self, model: dict, values: dict, band: bool = True) -> np.ndarray:
-        """The weighted residual of sensor-side ``model`` channels: the channels (band-limited if ``band``), the priors."""
+        """The weighted residual of sensor-side ``model`` channels: the channels (band-limited if
+        ``band``), then the priors."""
         r = (self._stack(model) - self.y) * self.w
         return np.concatenate([self.band_limit(r) if band else r, self.prior_residual(values)])
 
