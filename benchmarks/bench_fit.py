@@ -20,12 +20,17 @@ Measured:
    differences (the iterations' Jacobian), the same on a 2-worker Dask cluster (and the
    cluster's start-up), and IDAS forward sensitivities (the covariance's), and their agreement.
 
+   The same fits again on one Dask worker per CPU (``OptimiserOptions(workers=N)``, as
+   ``xh-fit`` runs a single file; each fit starts its own cluster), and whether their estimates
+   are identical to the serial fits'.
 5. **mismatch fits** (issue 9 §6) — records a user would have: 3 revolutions at 20 kHz, no
    crank-angle column, 5 % noise, d = 0.3 mm, made by a model that is not the fit's
    (:data:`MISMATCH`: restitution 0.7, guide clearance +20 %, crosshead mass 0.8 × m3), each
-   fitted once with the default options, one fit at a time: wall time, simulations, and the
-   cost in simulation-equivalents (wall time over one simulation of the same record, which
-   does not depend on the machine's speed).
+   fitted with the default options in this process and then on one worker per CPU, one fit at a
+   time: wall time, simulations (and how many ran on the workers), the cost in
+   simulation-equivalents (wall time over one simulation of the same record, which does not
+   depend on the machine's speed), and whether the parallel fit's estimates and intervals are
+   identical to the serial fit's.
 
 The last line printed is one JSON object (``median_fit_s``, ``median_fit_mismatch_s``,
 ``max_fit_mismatch_s``, ``median_fit_mismatch_simulations`` and the rest). The machine is
@@ -57,9 +62,9 @@ TRUTH = {"subsidence": 2.0e-4, "reciprocating_mass": 70.0, "rod_youngs_modulus":
 MISMATCH = ({"restitution": 0.7}, {"guide_clearance": 2.4e-4}, {"crosshead_mass": 48.0})
 
 
-def mismatch_fits(work: Path, params) -> list[dict]:
-    """Fit each :data:`MISMATCH` record once (module doc, item 5)."""
-    from xh_dae.estimation import ParameterVector, Problem, Simulator, fit, load_dataset, synthesize
+def mismatch_fits(work: Path, params, workers) -> list[dict]:
+    """Fit each :data:`MISMATCH` record once per entry of ``workers`` (module doc, item 5)."""
+    from xh_dae.estimation import OptimiserOptions, ParameterVector, Problem, Simulator, fit, load_dataset, synthesize
     from xh_dae.io import write_csv
 
     rows = []
@@ -78,18 +83,27 @@ def mismatch_fits(work: Path, params) -> list[dict]:
             one._cache.clear()
             one.residual(pv.u0())
         sim_s = (time.perf_counter() - t0) / 3
-        t0 = time.perf_counter()
-        r = fit(data, params)
-        wall = time.perf_counter() - t0
-        d = r.estimates["subsidence"]
-        rows.append({"truth": over, "wall_s": wall, "simulations": r.evaluations["simulations"],
-                     "simulation_s": sim_s, "in_simulations": wall / sim_s, "chi2": r.chi2_reduced,
-                     "ok": r.ok, "d_err_pct": 100 * (d.value / 3.0e-4 - 1),
-                     "d_covered": bool(d.ci95[0] <= 3.0e-4 <= d.ci95[1])})
-        print(f"mismatch fit {over}: {wall:.1f} s, {rows[-1]['simulations']} simulations "
-              f"(= {rows[-1]['in_simulations']:.0f} simulation-equivalents of {sim_s:.3f} s), chi2 {r.chi2_reduced:.3g}, "
-              f"exit {0 if r.ok else 1}, d error {rows[-1]['d_err_pct']:+.2f} %, interval covers: "
-              f"{rows[-1]['d_covered']}")
+        first = None
+        for w in workers:
+            t0 = time.perf_counter()
+            r = fit(data, params, options=OptimiserOptions(workers=w))
+            wall = time.perf_counter() - t0
+            d = r.estimates["subsidence"]
+            same = None if first is None else all(r.estimates[n].value == first.estimates[n].value
+                                                  and r.estimates[n].ci95 == first.estimates[n].ci95
+                                                  for n in r.estimates)
+            first = first or r
+            rows.append({"truth": over, "workers": w or 1, "wall_s": wall, "simulations": r.evaluations["simulations"],
+                         "remote_simulations": r.evaluations.get("remote_simulations", 0),
+                         "simulation_s": sim_s, "in_simulations": wall / sim_s, "chi2": r.chi2_reduced,
+                         "ok": r.ok, "d_err_pct": 100 * (d.value / 3.0e-4 - 1),
+                         "d_covered": bool(d.ci95[0] <= 3.0e-4 <= d.ci95[1]), "same_as_serial": same})
+            print(f"mismatch fit {over}, {w or 1} worker(s): {wall:.1f} s, {rows[-1]['simulations']} simulations "
+                  f"({rows[-1]['remote_simulations']} on workers; = {rows[-1]['in_simulations']:.0f} "
+                  f"simulation-equivalents of {sim_s:.3f} s), chi2 {r.chi2_reduced:.3g}, exit {0 if r.ok else 1}, "
+                  f"d error {rows[-1]['d_err_pct']:+.2f} %, interval covers: {rows[-1]['d_covered']}"
+                  + ("" if same is None else f", estimates and intervals identical to the serial fit's: {same}"),
+                  flush=True)
     return rows
 
 
@@ -207,7 +221,7 @@ def main(argv=None) -> int:
         rows.append({"seed": k, "wall_s": wall, "converged": r.converged, "identifiable": r.identifiable,
                      "simulations": ev["simulations"], "init_simulations": ev.get("initialisation_simulations"),
                      "jacobians": ev["jacobians"], "starts": len(r.initialisation["fits"]),
-                     "chi2": r.chi2_reduced,
+                     "chi2": r.chi2_reduced, "estimates": {n: e.value for n, e in r.estimates.items()},
                      "d_err_um": (r.value("subsidence") - TRUTH["subsidence"]) * 1e6,
                      "m_err_pct": 100 * (r.value("reciprocating_mass") / TRUTH["reciprocating_mass"] - 1)})
         print(f"warm fit seed {k}: {wall:.2f} s, {ev['simulations']} simulations "
@@ -216,6 +230,23 @@ def main(argv=None) -> int:
               f"{rows[-1]['starts']} start(s), chi2 {r.chi2_reduced:.3f}, d error {rows[-1]['d_err_um']:+.3f} um, "
               f"m error {rows[-1]['m_err_pct']:+.3f} %")
     median = statistics.median(r["wall_s"] for r in rows)
+    # the same fits on one worker per CPU, as xh-fit runs a single file (each fit starts and stops
+    # its own cluster, as xh-fit does)
+    from xh_dae.estimation import OptimiserOptions
+    from xh_dae.parallel import default_workers
+
+    n_par = default_workers()
+    par = []
+    for k in range(args.repeats if n_par > 1 else 0):
+        data = load_dataset(work / f"accel_seed{k}.csv", period=60 / params["speed_rpm"])
+        t0 = time.perf_counter()
+        r = fit(data, params, options=OptimiserOptions(workers=n_par))
+        par.append(time.perf_counter() - t0)
+        same = all(r.estimates[n].value == rows[k]["estimates"][n] for n in r.estimates)
+        print(f"warm fit seed {k} on {n_par} workers: {par[-1]:.2f} s, {r.evaluations['simulations']} simulations "
+              f"({r.evaluations.get('remote_simulations', 0)} on the workers); estimates identical to the "
+              f"serial fit's: {same}", flush=True)
+    median_par = statistics.median(par) if par else None
 
     # 4: Jacobian cost
     data = load_dataset(data_path, period=60 / params["speed_rpm"])
@@ -228,11 +259,12 @@ def main(argv=None) -> int:
           f"{jc['fd']['in_simulations']:.1f} simulations; IDAS sensitivities {jc['sensitivities']['jacobian_s']:.3f} s = "
           f"{jc['sensitivities']['in_simulations']:.1f} simulations (one simulation {jc['fd']['simulation_s']:.3f} s); "
           f"columns differ by {', '.join(f'{100 * x:.2g} %' for x in jc['fd_vs_sensitivities_rel_diff'])}")
-    mm = [] if args.no_mismatch else mismatch_fits(work, params)
+    mm = [] if args.no_mismatch else mismatch_fits(work, params, (None, n_par) if n_par > 1 else (None,))
     load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} at the start, {load1[0]:.2f} at the end (2 cores)")
     result = {
         "median_fit_s": median, "fit_s": [r["wall_s"] for r in rows], "target_median_s": 10.0,
+        "workers_per_fit": n_par, "median_fit_s_parallel": median_par, "fit_s_parallel": par,
         "cold_run_s": cold["wall_s"], "cold_target_s": 90.0, "cold_compiled_libraries": cold["compiled"],
         "second_run_s": second["wall_s"], "second_run_compiled_libraries": second["compiled"],
         "second_run_reused_libraries": second["reused"],
@@ -247,11 +279,18 @@ def main(argv=None) -> int:
         "load_average": [load0[0], load1[0]],
     }
     if mm:
+        for w in sorted({r["workers"] for r in mm}):
+            sel = [r for r in mm if r["workers"] == w]
+            result[f"median_fit_mismatch_s_{w}_workers"] = statistics.median(r["wall_s"] for r in sel)
+            result[f"max_fit_mismatch_s_{w}_workers"] = max(r["wall_s"] for r in sel)
+        default = [r for r in mm if r["workers"] == n_par] or mm
         result.update({
-            "median_fit_mismatch_s": statistics.median(r["wall_s"] for r in mm),
-            "max_fit_mismatch_s": max(r["wall_s"] for r in mm),
-            "median_fit_mismatch_simulations": statistics.median(r["simulations"] for r in mm),
-            "median_fit_mismatch_in_simulations": statistics.median(r["in_simulations"] for r in mm),
+            "median_fit_mismatch_s": statistics.median(r["wall_s"] for r in default),
+            "max_fit_mismatch_s": max(r["wall_s"] for r in default),
+            "median_fit_mismatch_simulations": statistics.median(r["simulations"] for r in default),
+            "median_fit_mismatch_in_simulations": statistics.median(r["in_simulations"] for r in default),
+            "fit_mismatch_workers": n_par,
+            "parallel_identical_to_serial": all(r["same_as_serial"] is not False for r in mm),
             "target_median_fit_mismatch_s": 30.0, "target_max_fit_mismatch_s": 120.0,
             "fit_mismatch": mm,
         })

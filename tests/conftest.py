@@ -8,7 +8,12 @@ cache locks a compilation and renames its library into place, so concurrent work
 An ``XH_DAE_CACHE_DIR`` set by the user is kept, so ``XH_DAE_CACHE_DIR=~/.cache/xh-dae pytest``
 reuses the machine's cache on purpose. A module may
 still set the variable for its own tests (``test_mechanism.py`` and ``test_sensitivity_dae.py``
-check the files in their cache)."""
+check the files in their cache).
+
+Single-file fits (``xh-fit FILE``) run on one worker process per CPU by default; the test
+session sets ``$XH_DAE_WORKERS`` to 1 (unless the user set it) because pytest-xdist already keeps
+every core busy and the fit is the same either way. The tests of the parallel fit ask for
+workers explicitly."""
 
 import importlib.util
 import os
@@ -50,6 +55,17 @@ def _session_compile_cache(tmp_path_factory):
     cache.mkdir(exist_ok=True)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(CACHE_ENV, str(cache))
+        yield
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _fits_in_process():
+    """``$XH_DAE_WORKERS=1`` for the session unless the user set it (module doc)."""
+    if os.environ.get("XH_DAE_WORKERS") is not None:
+        yield
+        return
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XH_DAE_WORKERS", "1")
         yield
 
 

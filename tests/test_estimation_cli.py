@@ -132,3 +132,21 @@ def test_unidentifiable_fit_exits_1(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert code == 1 and summary["converged"] and not summary["identifiable"]
     assert "rod_bending_stiffness" in summary["identifiability"]["ci_wider_than_bounds"]
+
+
+def test_single_fit_workers_default_to_one_per_cpu_and_the_environment(monkeypatch, tmp_path, capsys):
+    """``--workers`` wins, then ``$XH_DAE_WORKERS``, then one worker per CPU; a bad variable is a
+    usage error (exit 2) that names it, before anything is written."""
+    from xh_dae.cli.fit import single_fit_workers
+    from xh_dae.parallel import default_workers
+
+    monkeypatch.delenv("XH_DAE_WORKERS", raising=False)
+    assert single_fit_workers(None) == default_workers()
+    assert single_fit_workers(3) == 3
+    monkeypatch.setenv("XH_DAE_WORKERS", "1")
+    assert single_fit_workers(None) == 1 and single_fit_workers(0) == 0
+    monkeypatch.setenv("XH_DAE_WORKERS", "two")
+    sample = data_dir() / "samples" / "accel_default.csv"
+    assert fit_main([str(sample), "--out", str(tmp_path / "o")]) == 2
+    assert "$XH_DAE_WORKERS='two' is not a number of workers" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

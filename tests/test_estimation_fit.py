@@ -249,9 +249,18 @@ def test_sensitivity_jacobian_matches_finite_differences(params, data):
     pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
     u = pv.to_u(_truth_values())
     jf = Problem(ds, pv, Simulator(params), jacobian="fd").jacobian(u)
-    js = Problem(ds, pv, Simulator(params), jacobian="sensitivities").jacobian(u)
+    sens = Problem(ds, pv, Simulator(params), jacobian="sensitivities")
+    js = sens.jacobian(u)
     for j in range(3):
         assert np.linalg.norm(js[:, j] - jf[:, j]) / np.linalg.norm(js[:, j]) < 5e-2
+    # asked again at the same point (the polish, then the covariance): the kept one, no new solve
+    again = sens.jacobian(u)
+    assert np.array_equal(again, js) and sens.counters.sensitivity_solves == 1
+    again[0, 0] += 1.0  # a copy: the kept Jacobian is not the caller's to change
+    assert np.array_equal(sens.jacobian(u), js)
+    sens.set_rtol(2e-8)  # other settings: solved again
+    sens.jacobian(u)
+    assert sens.counters.sensitivity_solves == 2
 
 
 def test_robust_loss_resists_outliers(params, truth_set):
@@ -296,3 +305,120 @@ def test_parallel_finite_differences_equal_serial_ones(params, data):
     finally:
         par.close()
     np.testing.assert_allclose(parallel, serial, rtol=1e-9, atol=1e-9)
+
+
+def test_local_fits_and_scan_simulations_on_workers_equal_serial_ones(params, data):
+    """Capped local fits on a replica of the problem on Dask workers end where the same fits end
+    in this process, to the bit, and count their simulations here; the initialiser's simulations
+    on the workers equal its serial ones (the same code on the same input: local.py's contract)."""
+    from xh_dae.estimation.initialise import Initialiser
+    from xh_dae.estimation.local import LocalSettings, local_fit, local_fits
+
+    ds, _ = data
+    pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
+    settings = LocalSettings(max_evaluations=3)
+    starts = [pv.u0(), np.clip(pv.u0() + 0.05, 0.0, 1.0)]
+    serial = Problem(ds, pv, Simulator(params))
+    ref = [local_fit(serial, u, settings, staged=True, max_evaluations=2) for u in starts]
+    par = Problem(ds, pv, Simulator(params), workers=2)
+    try:
+        got = local_fits(par, settings, [(u, True, 2) for u in starts])
+        assert par.counters.remote_simulations == par.counters.simulations > 0
+        for a, b in zip(ref, got):
+            assert np.array_equal(a.x, b.x) and a.nfev == b.nfev
+            assert par.cost(b.x) == serial.cost(a.x)  # the end point is cached here: no new simulation
+        assert par.counters.remote_simulations == par.counters.simulations
+        pts = [np.clip(pv.u0() + dx, 0.0, 1.0) for dx in (0.0, 0.1, 0.2)]
+        a = Initialiser(serial, InitOptions()).models(pts)
+        ini = Initialiser(par, InitOptions())
+        b = ini.models(pts)
+        assert ini.simulations == 3
+        for ma, mb in zip(a, b):
+            for c in ma:
+                assert np.array_equal(ma[c], mb[c])
+    finally:
+        par.close()
+
+
+def test_a_cluster_that_cannot_start_leaves_the_work_to_this_process(params, data, caplog, monkeypatch):
+    """If the Dask workers cannot be started, the Jacobian is the serial one (computed here), a
+    warning says so, and the problem runs serially from then on."""
+    ds, _ = data
+    pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
+    u = pv.to_u(_truth_values())
+    serial = Problem(ds, pv, Simulator(params)).jacobian(u)
+    par = Problem(ds, pv, Simulator(params), workers=2)
+
+    class Broken:
+        def map(self, fn, items):
+            raise RuntimeError("Nanny failed to start.")
+
+        def close(self):
+            pass
+    monkeypatch.setattr(par, "runner", lambda: Broken())
+    with caplog.at_level(logging.WARNING, logger="xh_dae.estimation.problem"):
+        got = par.jacobian(u)
+    assert np.array_equal(got, serial)
+    assert not par.parallel and par.counters.remote_simulations == 0
+    assert "could not run on 2 Dask workers (RuntimeError: Nanny failed to start.)" in caplog.text
+
+
+def test_initialiser_models_on_workers_replay_the_serial_loop(params, data, monkeypatch):
+    """The initialiser's batch of simulations made elsewhere must give what its serial loop gives:
+    the same channels, simulation count and cache, also when the cache is full and a point that
+    was cached at the start is evicted before its turn (then simulated again, as serially), and
+    for repeated points (simulated once). The 'workers' here are this process (simulate_point
+    called directly), so only the bookkeeping is under test."""
+    from xh_dae.estimation.initialise import Initialiser
+    from xh_dae.estimation.simulate import simulate_point
+    from xh_dae.parallel import call_point
+
+    ds, _ = data
+    pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
+    rng = np.random.default_rng(5)
+    pts = [np.clip(pv.u0() + 0.1 * rng.standard_normal(len(pv)), 0.0, 1.0) for _ in range(3)]
+    filler = [rng.uniform(size=len(pv)) for _ in range(64)]
+
+    def prepared(parallel: bool):
+        prob = Problem(ds, pv, Simulator(params))
+        ini = Initialiser(prob, InitOptions())
+        ini._cache[pts[2].tobytes()] = ini.model(pts[2])  # cached first: the oldest entry
+        for f in filler:  # made-up channels, enough to fill the cache
+            ini._cache[f.tobytes()] = {"filler": f}
+        if parallel:
+            monkeypatch.setattr(type(prob), "parallel", property(lambda self: True))
+            monkeypatch.setattr(prob, "simulate_elsewhere", lambda sim, items, channels: [
+                call_point(simulate_point, (sim.worker_settings(), ps, t, tuple(channels))) for ps, t in items])
+        return ini
+
+    batch = [pts[0], pts[1], pts[0], pts[2], filler[10]]
+    serial = prepared(False)
+    want = serial.models(batch)
+    par = prepared(True)
+    got = par.models(batch)
+    assert par.simulations == serial.simulations == 1 + 3  # pts[2] again: evicted before its turn
+    assert list(par._cache) == list(serial._cache)
+    for a, b in zip(want, got):
+        assert a.keys() == b.keys() and all(np.array_equal(a[c], b[c]) for c in a)
+
+
+def test_workers_of_a_fit_round_their_linear_algebra_as_this_process(params, data):
+    """The fit's workers keep this process's BLAS threads (PointRunner blas_threads='inherited'),
+    so an SVD like the trust-region step's, of a tall Jacobian, has the same bits there as here
+    (OpenBLAS rounds 20 000 x 13 differently with one thread and two: measured)."""
+    import functools
+
+    import scipy.linalg
+
+    ds, _ = data
+    pv = ParameterVector(params, ["subsidence"])
+    par = Problem(ds, pv, Simulator(params), workers=2)
+    J = np.random.default_rng(0).standard_normal((20_000, 13))
+    svd = functools.partial(scipy.linalg.svd, full_matrices=False)
+    try:
+        there = par.runner().map(svd, [J, J])
+    finally:
+        par.close()
+    here = svd(J)
+    for pr in there:
+        assert pr.ok and all(np.array_equal(a, b) for a, b in zip(here, pr.value))

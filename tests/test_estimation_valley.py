@@ -278,3 +278,56 @@ def test_neighbour_leaves_a_crosshead_mass_that_is_a_target(default_params):
 ])
 def test_move_direction_follows_the_move_unless_it_is_under_half_a_step(ei_to, factor, expected):
     assert move_direction(EI0, ei_to, factor, 1.25) == expected
+
+
+def _many(problem):
+    """A stand-in ``local_many``: the same local fits one after the other (a failure returned, as
+    :func:`~xh_dae.estimation.local.local_fits` returns it), with a record of the starts."""
+    calls = []
+
+    def many(starts, max_evaluations):
+        calls.append(len(starts))
+        out = []
+        for v in starts:
+            try:
+                out.append(problem.local(v, max_evaluations))
+            except SolverError as e:
+                out.append(e)
+        return out
+    return many, calls
+
+
+def _same_walk(a, b):
+    (ra, pa), (rb, pb) = a, b
+    assert np.array_equal(ra.x, rb.x)
+    assert {k: v for k, v in pa.items() if k not in ("simulations", "speculative")} == \
+           {k: v for k, v in pb.items() if k not in ("simulations", "speculative")}
+
+
+@pytest.mark.parametrize("kind, k0", [(kind, k0) for kind in ("rippled", "crossing", "failing", "sticky")
+                                      for k0 in (-3, -2, -1, 0, 1, 2)
+                                      if not (kind == "crossing" and k0 < -2)])  # its row starts at k = -3
+def test_fits_made_ahead_side_by_side_leave_the_walk_unchanged(default_params, k0, kind):
+    """With ``local_many`` the walk must take the same steps, in the same order, and end at the
+    same point as without it (the construction of each stand-in fixes the walk; the speculative
+    fits only change what runs when)."""
+    pv = ParameterVector(default_params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"],
+                         gains=["a_y3 [m/s^2]"])
+    ei = EI0 * 1.25 ** k0
+    start = SimpleNamespace(x=pv.to_u({"subsidence": D0 * EI0 / ei, "reciprocating_mass": 60.0,
+                                       "rod_bending_stiffness": ei, "gain:a_y3 [m/s^2]": 1.3}))
+    make = {"rippled": lambda: Rippled(pv), "crossing": lambda: Crossing(pv),
+            "failing": lambda: Rippled(pv, fail_at=k0 + 1), "sticky": lambda: Sticky(pv, start.x)}[kind]
+    for stop in (0.0, 2000.5):
+        serial = make()
+        plain = walk(serial, serial.local, start, stop_cost=stop)
+        ahead = make()
+        many, calls = _many(ahead)
+        got = walk(ahead, ahead.local, start, stop_cost=stop, local_many=many)
+        _same_walk(plain, got)
+        assert all(n == 2 for n in calls)  # fits made ahead go two at a time
+        if neighbour(pv, start.x, 1.25) is not None and neighbour(pv, start.x, 0.8) is not None:
+            assert calls  # both neighbours of the start exist: they were fitted side by side
+        assert got[1]["speculative"] >= 0
+        # every fit of the serial walk was made, and at most the speculative ones besides
+        assert ahead.counters.simulations >= serial.counters.simulations

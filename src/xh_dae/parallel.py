@@ -275,6 +275,13 @@ def _dask_logging(level: int):
             logging.getLogger(n).setLevel(lv)
 
 
+#: the variables by which Dask's nanny pins its workers' BLAS/OpenMP threads to one
+_THREAD_PINS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+#: their values when this module was imported, after NumPy loaded its BLAS: what it runs with
+#: (Dask's nanny writes its pins into this process's environment when it starts workers)
+_THREADS_AT_IMPORT = {k: os.environ.get(k) for k in _THREAD_PINS}
+
+
 class PointRunner:
     """Maps point functions over items, serially or on one Dask cluster kept for its lifetime.
 
@@ -286,6 +293,12 @@ class PointRunner:
     scheduler
         Address of an existing Dask scheduler (``"tcp://host:8786"``), or a
         ``distributed.Client`` or cluster object.
+    blas_threads
+        ``"pinned"`` (default): a local cluster's workers run BLAS and OpenMP on one thread
+        (Dask's pins, right for points that are many and small); ``"inherited"``: the workers
+        keep this process's thread settings, so that their linear algebra rounds as this
+        process's does (OpenBLAS's SVD of a tall matrix differs in its last bits between one
+        and two threads; the workers of one least-squares fit need the same bits as the fit).
 
     Notes
     -----
@@ -297,7 +310,10 @@ class PointRunner:
             b = runner.map(fn, more_items)
     """
 
-    def __init__(self, workers: int | None = None, scheduler=None):
+    def __init__(self, workers: int | None = None, scheduler=None, blas_threads: str = "pinned"):
+        if blas_threads not in ("pinned", "inherited"):
+            raise ValueError(f"blas_threads must be 'pinned' or 'inherited', got {blas_threads!r}")
+        self.blas_threads = blas_threads
         if workers is not None and int(workers) < 0:
             raise ValueError(f"workers must be >= 0 (0 or 1: serial), got {workers}")
         self.workers = None if workers is None else int(workers)
@@ -358,6 +374,13 @@ class PointRunner:
             # Workers get this process's malloc behaviour instead; the thread pins (OMP_NUM_THREADS=1 ...) stay.
             env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                    if k != "MALLOC_TRIM_THRESHOLD_"}
+            if self.blas_threads == "inherited":  # this process's settings, not pins an earlier cluster left
+                for k, v in _THREADS_AT_IMPORT.items():
+                    env[k] = v  # None: unset (Dask's rule)
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
             # dashboard_address=None leaves the scheduler's HTTP server (health, metrics routes) on its
             # default port 8787, so a second cluster on the machine warns "Port 8787 is already in use";
             # a free local port instead (the dashboard itself stays off).

@@ -44,6 +44,11 @@ which stays honest when the residual is correlated model error; ``--ci linear`` 
 intervals for white noise, ``--ci profile`` profile-likelihood intervals of the target
 parameters (:mod:`xh_dae.estimation.profile`).
 
+Workers: a single fit runs its finite differences, its initialisation's scans and its valley
+walk's neighbour fits on one Dask worker process per CPU (``--workers N``, default
+``$XH_DAE_WORKERS`` if set; ``0``/``1`` in this process): the same fit to the bit, faster
+(:mod:`xh_dae.estimation.local`).
+
 Batch (a fleet): ``xh-fit --batch 'DIR/*.csv' --out OUT`` fits every matching file with the
 same options, one fit per Dask task (:mod:`xh_dae.estimation.batch`; ``--workers N`` worker
 processes, default one per CPU, ``0``/``1`` serially; ``--scheduler ADDRESS`` an existing
@@ -64,12 +69,14 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
 from ..errors import DataError, SolverError, UsageError
 from ..io import prepare_output_dir, save_figure, write_json
+from ..parallel import default_workers
 from . import common
 
 log = logging.getLogger(__name__)
@@ -154,9 +161,10 @@ def build_parser():
                    help="fd: forward differences (default, measured faster); sensitivities: IDAS "
                         "forward sensitivities")
     f.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="single file: spread finite differences over N Dask worker processes (default: "
-                        "in process); --batch: N worker processes, one fit each at a time (default: one "
-                        "per CPU; 0 or 1: serially)")
+                   help="single file: run the fit's finite differences, scans and valley fits on N Dask "
+                        "worker processes, the same fit faster (default: $XH_DAE_WORKERS if set, else one "
+                        "per CPU; 0 or 1: in this process); --batch: N worker processes, one fit each at a "
+                        "time (default: one per CPU; 0 or 1: serially)")
     f.add_argument("--ci", default="sandwich", choices=("sandwich", "linear", "profile"),
                    help="95 %% intervals: sandwich (covariance robust to model error and correlated "
                         "residuals, default), linear (linearised covariance, white noise) or profile "
@@ -260,6 +268,32 @@ def _gain_sigma(text: str) -> float:
                                          "--gain-sigma none for no prior)") from None
 
 
+#: environment variable with the default ``--workers`` of a single-file fit
+WORKERS_ENV = "XH_DAE_WORKERS"
+
+
+def single_fit_workers(workers: int | None) -> int:
+    """The worker processes of a single-file fit: ``--workers``, else ``$XH_DAE_WORKERS``, else
+    one per CPU (:func:`~xh_dae.parallel.default_workers`); 0 or 1 runs it in this process.
+
+    The fit is the same on any number (:mod:`xh_dae.estimation.local`); on one CPU there is
+    nothing to gain.
+    """
+    if workers is not None:
+        return workers
+    raw = os.environ.get(WORKERS_ENV, "").strip()
+    if not raw:
+        return default_workers()
+    try:
+        n = int(raw)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise UsageError(f"${WORKERS_ENV}={raw!r} is not a number of workers",
+                         "set it to 0 or 1 (in this process) or N >= 2, or unset it (one per CPU)")
+    return n
+
+
 def _gain_prior(args) -> float | None:
     """The gains' prior standard deviation (``--gain-sigma``; the library's default if not given;
     None: no prior, or no gains fitted)."""
@@ -292,6 +326,8 @@ def _options(args):
     if args.gain_sigma is not None and not args.gain:
         raise UsageError("--gain-sigma applies to fitted gains, and --no-gain holds them at 1",
                          "drop one of the two")
+    if not args.batch:
+        args.workers = single_fit_workers(args.workers)
     opts = OptimiserOptions(jacobian=args.jacobian, workers=None if args.batch else args.workers, loss=args.loss,
                             f_scale=args.f_scale, max_evaluations=args.max_evaluations, ci=args.ci,
                             chi2_max=args.chi2_max,
@@ -350,7 +386,7 @@ def _run(args) -> int:
                          f"xh-fit --batch 'DIR/*.csv' --out FLEET {flag}")
     if args.scheduler is not None and args.batch is None:
         raise UsageError("--scheduler applies to --batch only",
-                         "a single fit runs in this process (--workers N spreads its finite differences)")
+                         "a single fit runs on local worker processes (--workers N, 0 or 1: in this process)")
     return _run_batch(args) if args.batch is not None else _run_single(args)
 
 

@@ -299,16 +299,69 @@ class Initialiser:
         values = self.p.pvec.values(u)
         try:
             pset = self.p.pvec.parameter_set(values)
-            out = self.sim.simulate(pset, self.grid_t, self.p.channels).channels
-            if not all(np.all(np.isfinite(v)) for v in out.values()):
-                raise SolverError("NaN in the simulation")
-            if self.measured:
-                out = {c: self.feat.binned(v) for c, v in out.items()}
+            out = self._checked(self.sim.simulate(pset, self.grid_t, self.p.channels).channels)
         except (SolverError, ParameterError) as e:
-            self.failures += 1
-            log.info("initialisation: simulation failed at %s: %s",
-                     ", ".join(f"{k} = {v:.6g}" for k, v in values.items()), e.message)
-            out = None
+            out = self._failed(values, e.message)
+        return self._keep(key, out)
+
+    def models(self, us: list[np.ndarray]) -> list[dict | None]:
+        """:meth:`model` at every ``u`` of ``us``, in order; the ones not cached simulated side by
+        side on the problem's workers when it has them (:attr:`Problem.parallel
+        <xh_dae.estimation.problem.Problem.parallel>`). The serial loop is then replayed with
+        those simulations standing in for its own, so the channels, the counts and the cache are
+        the serial loop's."""
+        keys = [np.asarray(u, dtype=float).tobytes() for u in us]
+        first = {key: k for k, key in reversed(list(enumerate(keys))) if key not in self._cache}
+        if not (self.p.parallel and len(first) > 1):
+            return [self.model(u) for u in us]
+        todo = []  # (key, values, pset) of the distinct points not cached
+        fresh: dict[bytes, tuple] = {}  # key -> ("ok", channels) / ("failed", message)
+        for key, k in sorted(first.items(), key=lambda t: t[1]):
+            values = self.p.pvec.values(us[k])
+            try:
+                todo.append((key, values, self.p.pvec.parameter_set(values)))
+            except ParameterError as e:  # an invalid combination: fails here as it would there
+                fresh[key] = ("failed", e.message)
+        results = self.p.simulate_elsewhere(self.sim, [(ps, self.grid_t) for _, _, ps in todo], self.p.channels)
+        if results is None:  # no workers after all: here
+            return [self.model(u) for u in us]
+        for (key, _, _), pr in zip(todo, results):
+            if not pr.ok:  # not the model's failure (a lost worker): simulated here in the replay
+                log.warning("an initialisation simulation on a Dask worker failed (%s); simulating it here",
+                            pr.error)
+                continue
+            channels, message = pr.value
+            if message is None:
+                try:
+                    fresh[key] = ("ok", self._checked(channels))
+                except SolverError as e:
+                    fresh[key] = ("failed", e.message)
+            else:
+                fresh[key] = ("failed", message)
+        out = []
+        for u, key in zip(us, keys):
+            if key in self._cache or key not in fresh:  # a hit, or to be simulated: as the serial loop
+                out.append(self.model(u))
+                continue
+            kind, got = fresh.pop(key)
+            if kind == "failed":
+                got = self._failed(self.p.pvec.values(u), got)
+            out.append(self._keep(key, got))
+        return out
+
+    def _checked(self, channels: dict) -> dict:
+        """Simulated channels as the features need them (binned for a measured drive); raises on NaN."""
+        if not all(np.all(np.isfinite(v)) for v in channels.values()):
+            raise SolverError("NaN in the simulation")
+        return {c: self.feat.binned(v) for c, v in channels.items()} if self.measured else channels
+
+    def _failed(self, values: dict, message: str) -> None:
+        self.failures += 1
+        log.info("initialisation: simulation failed at %s: %s",
+                 ", ".join(f"{k} = {v:.6g}" for k, v in values.items()), message)
+
+    def _keep(self, key: bytes, out: dict | None) -> dict | None:
+        """Count one simulation and cache its channels (the last 64)."""
         self.simulations += 1
         if len(self._cache) > 64:
             self._cache.pop(next(iter(self._cache)))
@@ -317,14 +370,18 @@ class Initialiser:
 
     def feature_residual(self, u: np.ndarray, w_deg: float) -> tuple[np.ndarray, float]:
         """Smoothed-feature residual at ``u`` and width ``w_deg``, and the phase used."""
-        m = self.model(u)
-        n = 2 * len(self.p.channels) * self.feat.M
+        return self._residual_of(self.model(u), w_deg)
+
+    def _residual_of(self, m: dict | None, w_deg: float) -> tuple[np.ndarray, float]:
         if m is None:
-            return np.full(n, _FAILED), 0.0
+            return np.full(2 * len(self.p.channels) * self.feat.M, _FAILED), 0.0
         return self.feat.residual(m, w_deg)
 
     def feature_cost(self, u: np.ndarray, w_deg: float) -> float:
-        r, _ = self.feature_residual(u, w_deg)
+        return self._cost_of(self.model(u), w_deg)
+
+    def _cost_of(self, m: dict | None, w_deg: float) -> float:
+        r, _ = self._residual_of(m, w_deg)
         return float(r @ r)
 
     # ------------------------------------------------------------------ rod load
@@ -405,7 +462,7 @@ class Initialiser:
                         if load is not None:
                             u = self.with_rod_load(u, load)
                         pts.append(u)
-        costs = np.array([self.feature_cost(u, w0) for u in pts])
+        costs = np.array([self._cost_of(m, w0) for m in self.models(pts)])
         self._scan_points += len(pts)
         order = list(np.argsort(costs))
         chosen: list[int] = []
@@ -487,7 +544,7 @@ class Initialiser:
                                  max_nfev=self.opt.profile_evaluations, **LM_SETTINGS)
                 profiled.append(self._with(v, others, res.x))
             pts = profiled
-        costs = [self.feature_cost(v, w_deg) for v in pts]
+        costs = [self._cost_of(m, w_deg) for m in self.models(pts)]
         self._scan_points += len(pts)
         order = np.argsort(costs)
         picked = [(float(costs[k]), pts[k]) for k in order[:self.opt.valley_starts]]

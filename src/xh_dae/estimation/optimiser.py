@@ -26,10 +26,17 @@ Jacobian. The iterations use serial forward differences (step 1e-4 in ``u``, a f
 of column error against the sensitivities, harmless for Gauss–Newton): one simulation per
 parameter, where IDAS forward sensitivities take the time of about 4 per parameter (integrated
 over one more warm-up revolution,
-:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`); Dask-parallel
-differences (``--workers``) do not repay the cluster's start-up within one fit of this model
-(``benchmarks/bench_fit.py``). The covariance uses one sensitivity Jacobian at the optimum
-(``covariance_jacobian``), so the standard errors carry no finite-difference error.
+:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`). The covariance uses
+one sensitivity Jacobian at the optimum (``covariance_jacobian``), so the standard errors carry
+no finite-difference error.
+
+Workers. With ``workers`` ≥ 2 the forward-difference points, the initialisation's scans and the
+valley walk's neighbour fits (two at a time, made ahead of the walk's rules) run on that many
+Dask worker processes (:mod:`~xh_dae.estimation.local`). Every residual is computed by the same
+code on the same input wherever it runs, and the workers' linear algebra rounds as this
+process's (:class:`~xh_dae.parallel.PointRunner` ``blas_threads="inherited"``), so the fit ends
+where the serial fit ends, to the bit; only its wall time and its simulation counts differ
+(fits made ahead and not needed, points not cached here; ``benchmarks/bench_fit.py`` measures both).
 
 Polish: at the optimum the exact (sensitivity) Jacobian checks whether a Gauss–Newton step
 would still lower the cost by more than ``polish_tol``; if so the fit continues with that
@@ -86,11 +93,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import ParameterError, SolverError, UsageError
 from .adequacy import model_adequacy
 from .initialise import Initialiser, InitOptions
+from .local import LocalSettings, local_fit, local_fits
 from .problem import JACOBIANS, Problem
 from .profile import CI_METHODS, ProfileOptions, profile_intervals
 from . import confirm, valley
@@ -206,33 +213,27 @@ class Optimiser:
         self.options.validate()
 
     def _local(self, problem: Problem, u0: np.ndarray, staged: bool = False, max_evaluations: int | None = None):
-        """Least squares from ``u0``; ``staged``: first on the band-limited residual (``continuation``);
-        ``max_evaluations`` caps the full-residual stage (default ``options.max_evaluations``)."""
-        o = self.options
-        u = u0
-        if staged:
-            for fc in o.continuation:
-                problem.set_lowpass(fc)
-                try:
-                    u = least_squares(problem.residual, u, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
-                                      method="trf", x_scale="jac", loss=o.loss, f_scale=o.f_scale,
-                                      max_nfev=o.continuation_evaluations, xtol=1e-4, ftol=1e-4, gtol=o.gtol).x
-                finally:
-                    problem.set_lowpass(None)
-        return least_squares(problem.residual, u, jac=problem.jacobian, bounds=problem.pvec.u_bounds,
-                             method="trf", x_scale="jac", loss=o.loss, f_scale=o.f_scale,
-                             max_nfev=max_evaluations or o.max_evaluations, xtol=o.xtol, ftol=o.ftol, gtol=o.gtol)
+        """:func:`~xh_dae.estimation.local.local_fit` with these options."""
+        return local_fit(problem, u0, LocalSettings.of(self.options), staged, max_evaluations)
 
     def _walk(self, problem: Problem, res, staged: bool = True):
-        """The rod-preload valley walk from ``res`` (:func:`~xh_dae.estimation.valley.walk`)."""
+        """The rod-preload valley walk from ``res`` (:func:`~xh_dae.estimation.valley.walk`); its
+        neighbours' capped fits side by side when the problem has workers."""
         if not valley.applicable(problem.pvec):
             return res, {"done": False, "reason": "subsidence and rod_bending_stiffness are not both fitted"}
 
         def local(u0, max_evaluations):
             return self._local(problem, u0, staged=staged and max_evaluations is not None,
                                max_evaluations=max_evaluations)
+
+        def many(starts, max_evaluations):
+            if not problem.parallel:  # the workers were given up (Problem.on_workers): none ahead
+                return None
+            return local_fits(problem, LocalSettings.of(self.options),
+                              [(u0, staged, max_evaluations) for u0 in starts])
         dof = max(problem.n_residuals - len(problem.pvec), 1)
-        return valley.walk(problem, local, res, self.options.valley, stop_cost=0.5 * self.options.accept_chi2 * dof)
+        return valley.walk(problem, local, res, self.options.valley, stop_cost=0.5 * self.options.accept_chi2 * dof,
+                           local_many=many if problem.parallel else None)
 
     def run(self, problem: Problem, progress=None) -> FitResult:
         """Initialise, fit, and assemble the :class:`FitResult`."""

@@ -71,7 +71,7 @@ from ..physics.kinematics import crank_speed
 from .dataset import Dataset
 from .numerics import forward_jacobian
 from .parameters import BIAS_PREFIX, DERIVED, GAIN_PREFIX, PHASE, ParameterVector
-from .simulate import Simulator, fold
+from .simulate import Simulator, fold, simulate_point, worker_simulator
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +116,7 @@ class Counters:
     sensitivity_solves: int = 0
     jacobians: int = 0
     failures: int = 0
+    remote_simulations: int = 0
     simulation_s: float = 0.0
     jacobian_s: float = 0.0
     failed_points: list = field(default_factory=list)
@@ -123,6 +124,7 @@ class Counters:
     def to_dict(self) -> dict:
         return {"simulations": self.simulations, "sensitivity_solves": self.sensitivity_solves,
                 "jacobians": self.jacobians, "failed_simulations": self.failures,
+                "remote_simulations": self.remote_simulations,
                 "simulation_s": self.simulation_s, "jacobian_s": self.jacobian_s}
 
 
@@ -144,7 +146,9 @@ class Problem:
     fd_step
         Forward-difference step in ``u``.
     workers
-        ``None``/0/1: finite differences in this process; N ≥ 2: on a Dask cluster of N workers.
+        ``None``/0/1: everything in this process; N ≥ 2: the finite-difference points, the
+        initialisation's scans and the valley walk's local fits on a Dask cluster of N workers
+        (:attr:`parallel`; the cluster starts on first use, :meth:`close` stops it).
     """
 
     def __init__(self, dataset: Dataset, pvec: ParameterVector, simulator: Simulator,
@@ -184,6 +188,7 @@ class Problem:
         if getattr(simulator, "absolute_time", False):  # a measured drive: the samples' own times, no folding
             self._fixed_fold = (np.asarray(dataset.time, dtype=float), np.arange(dataset.n))
         self._runner = None
+        self._last_sensitivity_jacobian: tuple = (None, None)
         self.lowpass_hz: float | None = None
         self._sos = None
 
@@ -279,16 +284,20 @@ class Problem:
                 raise SolverError("the simulation returned NaN/Inf", "check the parameter values")
             ev = Evaluation(u, r, True, model, rate)
         except (SolverError, ParameterError) as e:
-            self.counters.failures += 1
-            vals = self.pvec.values(u)
-            where = ", ".join(f"{k} = {v:.6g}" for k, v in vals.items())
-            log.warning("simulation failed at %s: %s; residual set to %g", where, e.message, FAILED_RESIDUAL)
-            self.counters.failed_points.append({"values": vals, "error": str(e)})
-            ev = Evaluation(u, np.full(self.n_residuals, FAILED_RESIDUAL), False, error=str(e))
+            ev = self._failed(u, e.message, str(e))
         self._cache[key] = ev
         if len(self._cache) > 16:
             self._cache.popitem(last=False)
         return ev
+
+    def _failed(self, u, message: str, error: str) -> Evaluation:
+        """The evaluation of a failed simulation at ``u`` (:data:`FAILED_RESIDUAL`), counted and logged."""
+        self.counters.failures += 1
+        vals = self.pvec.values(u)
+        where = ", ".join(f"{k} = {v:.6g}" for k, v in vals.items())
+        log.warning("simulation failed at %s: %s; residual set to %g", where, message, FAILED_RESIDUAL)
+        self.counters.failed_points.append({"values": vals, "error": error})
+        return Evaluation(u, np.full(self.n_residuals, FAILED_RESIDUAL), False, error=error)
 
     def residual(self, u) -> np.ndarray:
         """Weighted residual vector (module doc)."""
@@ -338,9 +347,16 @@ class Problem:
         """∂r/∂u (n × p) by the configured method (module doc).
 
         ``physical=False`` leaves the columns of the model and derived parameters zero: the
-        nuisance columns alone cost no simulation beyond the rates (a phase) at ``u``.
+        nuisance columns alone cost no simulation beyond the rates (a phase) at ``u``. The last
+        sensitivity Jacobian is kept and returned (a copy, not counted again) when it is asked for
+        at the same point and settings.
         """
         u = np.asarray(u, dtype=float)
+        # the last sensitivity Jacobian is kept: the polish and the covariance ask for it at the same point
+        key = (u.tobytes(), physical, self.lowpass_hz, self.sim.warmup, self.sim.rtol,
+               np.asarray(self.sim.atol, dtype=float).tobytes(), getattr(self.sim, "sensitivity_extra_warmup", 1))
+        if self.jacobian_method == "sensitivities" and self._last_sensitivity_jacobian[0] == key:
+            return self._last_sensitivity_jacobian[1].copy()
         t0 = time.perf_counter()
         base = self.evaluate(u)
         J = np.zeros((self.n_residuals, len(self.pvec)))
@@ -380,6 +396,8 @@ class Problem:
             J[nd + k, i] = dxdu[i] / sd
         self.counters.jacobians += 1
         self.counters.jacobian_s += time.perf_counter() - t0
+        if self.jacobian_method == "sensitivities":
+            self._last_sensitivity_jacobian = (key, J.copy())
         return J
 
     def _fd_columns(self, u, base: Evaluation, phys) -> np.ndarray:
@@ -390,45 +408,130 @@ class Problem:
             ev = self.evaluate(v, rates=False)
             return ev.r, ev.ok
 
-        many = None
-        if self.workers and self.workers > 1 and len(phys) > 1 and not getattr(self.sim, "absolute_time", False):
-            def many(xs):
-                vs = []
-                for x in xs:
-                    v = u.copy()
-                    v[phys] = x
-                    vs.append(v)
-                return [(ev.r, ev.ok) for ev in self._parallel_residuals(vs)]
-        return forward_jacobian(fun, u[phys], base.r, self.fd_step, self.pvec.u_bounds[1][phys], many,
+        def many(xs):  # on the workers
+            vs = []
+            for x in xs:
+                v = u.copy()
+                v[phys] = x
+                vs.append(v)
+            return [(ev.r, ev.ok) for ev in self._parallel_residuals(vs)]
+        return forward_jacobian(fun, u[phys], base.r, self.fd_step, self.pvec.u_bounds[1][phys],
+                                many if self.parallel and len(phys) > 1 else None,
                                 [self.pvec.items[i].name for i in phys])
 
     def _parallel_residuals(self, us) -> list[Evaluation]:
-        """Residuals at several ``u`` on Dask workers (one simulation each)."""
-        if self._runner is None:
-            self._runner = PointRunner(workers=self.workers)
-        items = []
-        settings = dict(self.sim.settings())
-        settings["atol"] = np.asarray(self.sim.atol, dtype=float)  # the same tolerances as here
-        for v in us:
+        """Residuals at several ``u`` (no rates), simulated on the workers, one simulation each.
+
+        A failure of the model there (or a parameter set that is invalid here) counts as it does
+        in :meth:`evaluate`; a point the workers could not simulate for another reason (a lost
+        worker) is evaluated here.
+        """
+        out: list[Evaluation | None] = [None] * len(us)
+        todo = []
+        for k, v in enumerate(us):
             values = self.pvec.values(v)
-            items.append((settings, self.pvec.parameter_set(values), self._fold(values)[0],
-                          tuple(self.channels)))
+            try:
+                todo.append((k, values, self.pvec.parameter_set(values)))
+            except ParameterError:
+                out[k] = self.evaluate(v, rates=False)  # fails here as it would there
         t0 = time.perf_counter()
-        res = self._runner.map(_simulate_point, items)
-        self.counters.simulations += len(items)
+        res = self.simulate_elsewhere(self.sim, [(ps, self._fold(values)[0]) for _, values, ps in todo],
+                                      self.channels) if todo else []
+        if res is None:  # no workers after all: here
+            return [ev if ev is not None else self.evaluate(v, rates=False) for ev, v in zip(out, us)]
         self.counters.simulation_s += time.perf_counter() - t0
-        out = []
-        for v, pr in zip(us, res):
-            values = self.pvec.values(v)
-            _, inv = self._fold(values)
-            if pr.ok:
-                model = self.observed({c: pr.value[c] for c in self.channels}, values, inv)
-                out.append(Evaluation(v, self._residual(model, values), True, model))
-            else:
-                self.counters.failures += 1
-                log.warning("simulation failed on a worker: %s", pr.error)
-                out.append(Evaluation(v, np.full(self.n_residuals, FAILED_RESIDUAL), False, error=pr.error))
+        for (k, values, _), pr in zip(todo, res):
+            v = us[k]
+            if not pr.ok:  # not the model's failure
+                log.warning("a simulation on a Dask worker failed (%s); simulating it here", pr.error)
+                out[k] = self.evaluate(v, rates=False)
+                continue
+            self.counters.simulations += 1
+            self.counters.remote_simulations += 1
+            channels, message = pr.value
+            if message is not None:
+                out[k] = self._failed(v, message, message)
+                continue
+            model = self.observed({c: channels[c] for c in self.channels}, values, self._fold(values)[1])
+            r = self._residual(model, values)
+            out[k] = (Evaluation(v, r, True, model) if np.all(np.isfinite(r)) else
+                      self._failed(v, "the simulation returned NaN/Inf", "the simulation returned NaN/Inf"))
         return out
+
+    # ------------------------------------------------------------------ workers
+    @property
+    def parallel(self) -> bool:
+        """Whether simulations and local fits may run on Dask workers (``workers`` ≥ 2; constant
+        speed only: a drive, measured or not, is not rebuilt on the workers)."""
+        return bool(self.workers and self.workers > 1 and getattr(self.sim, "drive", None) is None)
+
+    def runner(self) -> PointRunner:
+        """The :class:`~xh_dae.parallel.PointRunner` of this problem's workers (started on first use)."""
+        if self._runner is None:  # the workers' linear algebra must round as this process's (PointRunner)
+            self._runner = PointRunner(workers=self.workers, blas_threads="inherited")
+        return self._runner
+
+    def on_workers(self, fn, items) -> list | None:
+        """``fn`` over ``items`` on the workers (:meth:`~xh_dae.parallel.PointRunner.map`), or None
+        when that fails as a whole (the cluster does not start, the items cannot be sent; a failed
+        item is a failed :class:`~xh_dae.parallel.PointResult` instead): then this problem runs
+        serially from now on (logged, and ``counters.remote_simulations`` stops growing), and the
+        caller does the work here."""
+        try:
+            return self.runner().map(fn, items)
+        except Exception as e:  # noqa: BLE001 - whatever stopped the cluster, the fit can go on here
+            log.warning("could not run on %s Dask workers (%s: %s); the fit goes on in this process",
+                        self.workers, type(e).__name__, e)
+            self.close()
+            self.workers = None
+            return None
+
+    def simulate_elsewhere(self, sim: Simulator, items, channels) -> list | None:
+        """Simulations ``[(pset, times), ...]`` by a simulator configured like ``sim``, on the workers.
+
+        Returns one :class:`~xh_dae.parallel.PointResult` per item, its value ``(channels,
+        None)`` or ``(None, message)`` of a failed model
+        (:func:`~xh_dae.estimation.simulate.simulate_point`; the caller counts them), or None
+        when the workers could not be used (:meth:`on_workers`).
+        """
+        settings = sim.worker_settings()
+        return self.on_workers(simulate_point, [(settings, pset, t, tuple(channels)) for pset, t in items])
+
+    def replica(self) -> dict:
+        """What :meth:`from_replica` needs to rebuild this problem in another process (picklable):
+        the data, the fitted parameters, the simulator's settings, the noise levels, the Jacobian
+        method and step, the band limit."""
+        return {"data": self.data, "pvec": self.pvec, "simulator": self.sim.worker_settings(),
+                "sigma": dict(self.sigma), "jacobian": self.jacobian_method, "fd_step": self.fd_step,
+                "lowpass_hz": self.lowpass_hz}
+
+    @classmethod
+    def from_replica(cls, spec: dict) -> Problem:
+        """The problem :meth:`replica` describes (serial finite differences; the simulator is the
+        process's cached one for those settings, :func:`~xh_dae.estimation.simulate.worker_simulator`)."""
+        sim = worker_simulator(spec["simulator"], spec["pvec"].params)
+        problem = cls(spec["data"], spec["pvec"], sim, sigma=spec["sigma"], jacobian=spec["jacobian"],
+                      fd_step=spec["fd_step"])
+        problem.set_lowpass(spec["lowpass_hz"])
+        return problem
+
+    def add_counters(self, other: Counters) -> None:
+        """Count the work of a replica (:meth:`from_replica`) as this problem's: its simulations,
+        sensitivity solves, Jacobians and failures (its times were spent elsewhere)."""
+        self.counters.simulations += other.simulations
+        self.counters.remote_simulations += other.simulations
+        self.counters.sensitivity_solves += other.sensitivity_solves
+        self.counters.jacobians += other.jacobians
+        self.counters.failures += other.failures
+        self.counters.failed_points.extend(other.failed_points)
+
+    def remember(self, ev: Evaluation) -> None:
+        """Put an evaluation made elsewhere (a replica's, under the same settings) into the cache."""
+        key = np.asarray(ev.u, dtype=float).tobytes()
+        self._cache[key] = ev
+        self._cache.move_to_end(key)
+        while len(self._cache) > 16:
+            self._cache.popitem(last=False)
 
     def _sensitivity_columns(self, u, values, phys, dxdu) -> np.ndarray:
         """Columns from IDAS forward sensitivities, chained to the fitted parameters."""
@@ -474,24 +577,3 @@ class Problem:
         if self._runner is not None:
             self._runner.close()
             self._runner = None
-
-
-_WORKER_SIMULATORS: dict = {}
-
-
-def _simulate_point(item):
-    """Dask point function: simulate ``(settings, pset, grid, channels)`` -> channels."""
-    settings, pset, grid, channels = item
-    key = (tuple(sorted((k, str(v) if k != "atol" else np.asarray(v).tobytes()) for k, v in settings.items())),
-           tuple((k, pset[k]) for k in ("double_acting", "rod_length_model", "contact_law")))
-    sim = _WORKER_SIMULATORS.get(key)
-    if sim is None:
-        atol = settings["atol"]
-        sim = Simulator(pset, rod_modes=settings["rod_modes"], rtol=settings["rtol"],
-                        atol=float(atol) if np.ndim(atol) == 0 else "scaled",
-                        warmup=settings["warmup_revolutions"], linear_solver=settings["linear_solver"],
-                        compiled=settings["compiled"], guide=settings["guide"])
-        if np.ndim(atol):
-            sim.atol = np.asarray(atol, dtype=float)
-        _WORKER_SIMULATORS[key] = sim
-    return sim.simulate(pset, grid, list(channels)).channels

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..errors import ParameterError, SolverError
 from ..models.compressor_dae import compressor_dae, parameter_values, quasi_static_start, structure_of
 from ..models.tolerances import absolute_tolerances
 from ..physics.kinematics import crank_speed
@@ -209,6 +210,14 @@ class Simulator:
         t = np.asarray(dae_times, dtype=float)
         return self.drive.angle(t, omega) if self.drive is not None else omega * t
 
+    def worker_settings(self) -> dict:
+        """:meth:`settings` with the absolute tolerances as they are (per state) and the model's
+        structure, for :func:`worker_simulator` to rebuild this simulator in another process."""
+        out = dict(self.settings())
+        out["atol"] = np.asarray(self.atol, dtype=float)
+        out["structure"] = self.structure
+        return out
+
     def prepare(self) -> bool:
         """Compile (or load from the disk cache) the model's code; True if compiled."""
         return bool(self.dae.oracle(self.compiled)[1])
@@ -311,3 +320,51 @@ class Simulator:
         stats = {"wall_s": time.perf_counter() - wall, "nsteps": int(sol.stats.get("nsteps", 0)),
                  "compiled": bool(sol.stats.get("compiled"))}
         return SimOutput(out, None, jac, stats)
+
+
+#: this process's simulators of :func:`worker_simulator`, by settings and model structure (the last 8)
+_WORKER_SIMULATORS: dict = {}
+
+
+def worker_simulator(settings: dict, pset) -> Simulator:
+    """A :class:`Simulator` for ``pset`` configured by ``settings`` (:meth:`Simulator.worker_settings`).
+
+    Built once per process for each model structure and settings (built, compiled code loaded)
+    and reused, so its callers must not change it (its tolerances, warm-up). Raises ValueError
+    when the settings name a drive (constant speed only) or when ``pset`` does not give the
+    settings' model structure (the simulator there was built from another parameter set).
+    """
+    if "drive" in settings:
+        raise ValueError("worker_simulator builds constant-speed simulators only (the settings name a drive)")
+    atol = settings["atol"]
+    structure = settings["structure"]
+    key = (tuple(sorted((k, str(v)) for k, v in settings.items() if k not in ("atol", "structure"))),
+           np.asarray(atol, dtype=float).tobytes(), structure)
+    sim = _WORKER_SIMULATORS.get(key)
+    if sim is None:
+        sim = Simulator(pset, rod_modes=settings["rod_modes"], rtol=settings["rtol"],
+                        atol=float(atol) if np.ndim(atol) == 0 else "scaled",
+                        warmup=settings["warmup_revolutions"], linear_solver=settings["linear_solver"],
+                        compiled=settings["compiled"], guide=settings["guide"])
+        if sim.structure != structure:
+            raise ValueError("the parameter set gives another model structure than the simulator's")
+        if np.ndim(atol):
+            sim.atol = np.asarray(atol, dtype=float)
+        if len(_WORKER_SIMULATORS) >= 8:
+            _WORKER_SIMULATORS.pop(next(iter(_WORKER_SIMULATORS)))
+        _WORKER_SIMULATORS[key] = sim
+    return sim
+
+
+def simulate_point(item):
+    """Dask point function: ``(settings, pset, times, channels)`` -> ``(channels, None)``, or
+    ``(None, message)`` when the model fails (:class:`~xh_dae.errors.SolverError`,
+    :class:`~xh_dae.errors.ParameterError`: what :meth:`Problem.evaluate
+    <xh_dae.estimation.problem.Problem.evaluate>` counts as a failed simulation). Any other
+    error fails the point, and the caller redoes it in its own process."""
+    settings, pset, times, channels = item
+    sim = worker_simulator(settings, pset)
+    try:
+        return sim.simulate(pset, times, list(channels)).channels, None
+    except (SolverError, ParameterError) as e:
+        return None, e.message

@@ -141,7 +141,8 @@ def move_direction(ei_from: float, ei_to: float, factor: float, ratio: float) ->
     return 1 if change > 0 else -1
 
 
-def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop_cost: float = 0.0):
+def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop_cost: float = 0.0,
+         local_many: Callable | None = None):
     """Walk along the rod-preload valley from the fitted minimum ``res`` (module doc).
 
     Parameters
@@ -157,6 +158,12 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         :class:`WalkOptions`.
     stop_cost
         The walk ends as soon as the minimum's cost is at most this (it explains the data).
+    local_many
+        ``local_many([u0, ...], max_evaluations) -> [result or exception, ...]``: capped fits side
+        by side (:func:`~xh_dae.estimation.local.local_fits`), or None to make none ahead. With
+        it the neighbours' capped fits that the walk may need next are fitted two at a time,
+        ahead of the walk's rules, which then take them in their own order: the walk ends where
+        it ends without it, and the fits it did not need are counted in ``speculative``.
 
     Returns
     -------
@@ -164,24 +171,60 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         The lowest minimum found and a report: ``held`` (no neighbour of it is lower),
         ``moved``, ``moves``, ``steps`` (every neighbour fit: factor, whether its nuisances were
         reset, E·I, d and cost at its end, whether it was lower; or the error that stopped it),
-        ``simulations``.
+        ``simulations``, ``speculative`` (capped fits made ahead and not needed).
     """
     o = options or WalkOptions()
     pvec = problem.pvec
     sims0 = problem.counters.simulations
     best, best_cost = res, float(problem.cost(res.x))
     steps, held = [], True
+    ahead: dict[bytes, object] = {}  # capped fits made ahead (local_many), by start point
+    unused = 0  # of them, the ones the walk did not need
+
+    def point(factor, reset):
+        v = neighbour(pvec, best.x, factor)
+        if v is None or not reset:
+            return v
+        w = neighbour(pvec, best.x, factor, reset=True)
+        return None if np.allclose(w, v, rtol=0.0, atol=1e-12) else w  # nothing to reset
+
+    def prefetch(starts):
+        """Capped fits from ``starts`` (start points or None) side by side, kept in ``ahead``."""
+        todo = []
+        for v in starts:
+            if v is not None and v.tobytes() not in ahead and not any(np.array_equal(v, w) for w in todo):
+                todo.append(v)
+        if local_many is None or len(todo) < 2:
+            return
+        made = local_many(todo, o.evaluations)
+        for v, got in zip(todo, made or ()):  # None: none made ahead after all
+            ahead[v.tobytes()] = got
+
+    def capped(v):
+        got = ahead.pop(v.tobytes(), None)
+        if got is None:
+            return local(v, o.evaluations)
+        if isinstance(got, Exception):
+            raise got
+        return got
+
+    def lower_than_best(v):
+        """Whether the capped fit from ``v`` (made ahead) ends lower; None if it was not made ahead."""
+        got = ahead.get(v.tobytes()) if v is not None else None
+        if got is None or isinstance(got, Exception):
+            return None
+        return float(problem.cost(got.x)) < best_cost * (1.0 - o.same)
 
     def attempt(factor):
         """The fit from ``best``'s neighbour at ``factor``, as fitted and then (``reset``) with the
         nuisances reset: (result, cost) of the first that ends lower, else None."""
-        v = neighbour(pvec, best.x, factor)
+        v = point(factor, False)
         if v is None:
             return None
         got = fit_from(v, factor, False)
         if got is None and o.reset:
-            w = neighbour(pvec, best.x, factor, reset=True)
-            if not np.allclose(w, v, rtol=0.0, atol=1e-12):  # nothing to reset
+            w = point(factor, True)
+            if w is not None:
                 got = fit_from(w, factor, True)
         return got
 
@@ -189,7 +232,7 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         """The fit from the neighbour ``v``: (result, cost) if it ends lower, else None."""
         nonlocal held
         try:
-            trial = local(v, o.evaluations)
+            trial = capped(v)
             cost = float(problem.cost(trial.x))
             lower = bool(cost < best_cost * (1.0 - o.same))
             if lower:  # a lower basin: fit it to the end
@@ -213,8 +256,12 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
     # (the further valley points each way only when the nearer ones are no lower: the row is not monotone)
     found = []
     for k in o.exponents:
-        for sign in (1, -1):
-            factor = o.ratio ** (sign * k)
+        factors = [o.ratio ** (sign * k) for sign in (1, -1)]
+        if local_many is not None:  # both sides' fits, then the resets of the sides not lower
+            prefetch([point(f, False) for f in factors])
+            if o.reset:
+                prefetch([point(f, True) for f in factors if lower_than_best(point(f, False)) is False])
+        for factor in factors:
             got = attempt(factor)
             if got is not None:
                 found.append((got[1], got[0], factor))
@@ -233,8 +280,12 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         if moves >= o.max_steps:
             held = False  # the walk was cut short: the last minimum's neighbour is untested
             break
+        unused += len(ahead)
+        ahead.clear()  # made from the last minimum
         for k in o.exponents:  # on in the direction of the last move
             factor = o.ratio ** (direction * k)
+            if local_many is not None and o.reset:  # the fit and its reset, which is next if it is not lower
+                prefetch([point(factor, False), point(factor, True)])
             got = attempt(factor)
             if got is not None:
                 break
@@ -245,5 +296,6 @@ def walk(problem, local: Callable, res, options: WalkOptions | None = None, stop
         best, best_cost = got
         moves += 1
     report = {"done": True, "ratio": o.ratio, "steps": steps, "moved": moves > 0, "held": held,
-              "moves": moves, "cost": best_cost, "simulations": problem.counters.simulations - sims0}
+              "moves": moves, "cost": best_cost, "simulations": problem.counters.simulations - sims0,
+              "speculative": unused + len(ahead)}
     return best, report
