@@ -316,7 +316,7 @@ def test_local_fits_and_scan_simulations_on_workers_equal_serial_ones(params, da
 
     ds, _ = data
     pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
-    settings = LocalSettings(max_evaluations=3)
+    settings = LocalSettings.of(OptimiserOptions(max_evaluations=3))
     starts = [pv.u0(), np.clip(pv.u0() + 0.05, 0.0, 1.0)]
     serial = Problem(ds, pv, Simulator(params))
     ref = [local_fit(serial, u, settings, staged=True, max_evaluations=2) for u in starts]

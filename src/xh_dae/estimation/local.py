@@ -29,16 +29,17 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class LocalSettings:
-    """What a local fit is run with (the :class:`~xh_dae.estimation.optimiser.OptimiserOptions` it needs)."""
+    """What a local fit is run with: the fields of :class:`~xh_dae.estimation.optimiser.OptimiserOptions`
+    it needs (their meaning and defaults are there; build it with :meth:`of`)."""
 
-    loss: str = "linear"
-    f_scale: float = 3.0
-    max_evaluations: int = 60
-    xtol: float = 1e-6
-    ftol: float = 1e-6
-    gtol: float = 1e-8
-    continuation: tuple = (300.0,)
-    continuation_evaluations: int = 15
+    loss: str
+    f_scale: float
+    max_evaluations: int
+    xtol: float
+    ftol: float
+    gtol: float
+    continuation: tuple
+    continuation_evaluations: int
 
     @classmethod
     def of(cls, options) -> LocalSettings:
