@@ -80,7 +80,7 @@ def mismatch_fits(work: Path, params, workers) -> list[dict]:
         one.residual(pv.u0())  # load the code
         t0 = time.perf_counter()
         for _ in range(3):
-            one._cache.clear()
+            one.forget()
             one.residual(pv.u0())
         sim_s = (time.perf_counter() - t0) / 3
         first = None
@@ -146,7 +146,7 @@ def jacobian_costs(params, data) -> dict:
         prob.jacobian(u)  # compile/load, warm the cache
         t_sim, t_jac = [], []
         for _ in range(3):
-            prob._cache.clear()
+            prob.forget()
             t0 = time.perf_counter()
             prob.residual(u)
             t_sim.append(time.perf_counter() - t0)
@@ -165,7 +165,7 @@ def jacobian_costs(params, data) -> dict:
     startup = time.perf_counter() - t0
     t_jac = []
     for _ in range(3):
-        prob._cache.clear()
+        prob.forget()
         prob.residual(u)
         t0 = time.perf_counter()
         jp = prob.jacobian(u)

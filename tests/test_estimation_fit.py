@@ -261,6 +261,9 @@ def test_sensitivity_jacobian_matches_finite_differences(params, data):
     sens.set_rtol(2e-8)  # other settings: solved again
     sens.jacobian(u)
     assert sens.counters.sensitivity_solves == 2
+    sens.forget()  # and after forget()
+    sens.jacobian(u)
+    assert sens.counters.sensitivity_solves == 3
 
 
 def test_robust_loss_resists_outliers(params, truth_set):

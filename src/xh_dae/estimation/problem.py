@@ -318,6 +318,12 @@ class Problem:
         r = self.full_residual(u)
         return 0.5 * float(r @ r)
 
+    def forget(self) -> None:
+        """Drop the cached evaluations and the kept sensitivity Jacobian (the next call simulates
+        again; e.g. to time one)."""
+        self._cache.clear()
+        self._last_sensitivity_jacobian = (None, None)
+
     def set_warmup(self, revolutions: int) -> None:
         """Simulate ``revolutions`` warm-up revolutions from now on (clears the cache)."""
         self.sim.warmup = int(revolutions)
