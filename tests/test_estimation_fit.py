@@ -370,10 +370,9 @@ def test_initialiser_models_on_workers_replay_the_serial_loop(params, data, monk
     """The initialiser's batch of simulations made elsewhere must give what its serial loop gives:
     the same channels, simulation count and cache, also when the cache is full and a point that
     was cached at the start is evicted before its turn (then simulated again, as serially), and
-    for repeated points (simulated once). The 'workers' here are this process (simulate_point
-    called directly), so only the bookkeeping is under test."""
+    for repeated points (simulated once). The 'workers' here are this process (``on_workers`` maps
+    the point function with ``call_point``, as a worker does), so only the bookkeeping is under test."""
     from xh_dae.estimation.initialise import Initialiser
-    from xh_dae.estimation.simulate import simulate_point
     from xh_dae.parallel import call_point
 
     ds, _ = data
@@ -390,8 +389,7 @@ def test_initialiser_models_on_workers_replay_the_serial_loop(params, data, monk
             ini._cache[f.tobytes()] = {"filler": f}
         if parallel:
             monkeypatch.setattr(type(prob), "parallel", property(lambda self: True))
-            monkeypatch.setattr(prob, "simulate_elsewhere", lambda sim, items, channels: [
-                call_point(simulate_point, (sim.worker_settings(), ps, t, tuple(channels))) for ps, t in items])
+            monkeypatch.setattr(prob, "on_workers", lambda fn, items: [call_point(fn, it) for it in items])
         return ini
 
     batch = [pts[0], pts[1], pts[0], pts[2], filler[10]]

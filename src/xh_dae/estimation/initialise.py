@@ -314,23 +314,15 @@ class Initialiser:
         first = {key: k for k, key in reversed(list(enumerate(keys))) if key not in self._cache}
         if not (self.p.parallel and len(first) > 1):
             return [self.model(u) for u in us]
-        todo = []  # (key, values, pset) of the distinct points not cached
-        fresh: dict[bytes, tuple] = {}  # key -> ("ok", channels) / ("failed", message)
-        for key, k in sorted(first.items(), key=lambda t: t[1]):
-            values = self.p.pvec.values(us[k])
-            try:
-                todo.append((key, values, self.p.pvec.parameter_set(values)))
-            except ParameterError as e:  # an invalid combination: fails here as it would there
-                fresh[key] = ("failed", e.message)
-        results = self.p.simulate_elsewhere(self.sim, [(ps, self.grid_t) for _, _, ps in todo], self.p.channels)
-        if results is None:  # no workers after all: here
+        todo = sorted(first.items(), key=lambda t: t[1])  # (key, index) of the distinct points not cached
+        outcomes = self.p.simulate_elsewhere(self.sim, [us[k] for _, k in todo], self.grid_t, self.p.channels)
+        if outcomes is None:  # no workers after all: here
             return [self.model(u) for u in us]
-        for (key, _, _), pr in zip(todo, results):
-            if not pr.ok:  # not the model's failure (a lost worker): simulated here in the replay
-                log.warning("an initialisation simulation on a Dask worker failed (%s); simulating it here",
-                            pr.error)
+        fresh: dict[bytes, tuple] = {}  # key -> ("ok", channels) / ("failed", message); others: here
+        for (key, _), got in zip(todo, outcomes):
+            if got is None:
                 continue
-            channels, message = pr.value
+            channels, message = got
             if message is None:
                 try:
                     fresh[key] = ("ok", self._checked(channels))

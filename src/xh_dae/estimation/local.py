@@ -114,29 +114,27 @@ def local_fits(problem: Problem, settings: LocalSettings, tasks: list[tuple]) ->
         Per task, in order: the ``least_squares`` result, or the :class:`SolverError` /
         :class:`ParameterError` that stopped that fit.
     """
+    def here(task):
+        u0, staged, cap = task
+        try:
+            return local_fit(problem, u0, settings, staged, cap)
+        except (SolverError, ParameterError) as e:
+            return e
+
     results = None
     if problem.parallel and len(tasks) > 1:
         spec = problem.replica()
         results = problem.on_workers(_local_point, [(spec, settings, np.asarray(u0, dtype=float), staged, cap)
                                                     for u0, staged, cap in tasks])
     if results is None:  # here, one after the other
-        out = []
-        for u0, staged, cap in tasks:
-            try:
-                out.append(local_fit(problem, u0, settings, staged, cap))
-            except (SolverError, ParameterError) as e:
-                out.append(e)
-        return out
+        return [here(task) for task in tasks]
     if any(staged for _, staged, _ in tasks) and settings.continuation:
         problem.set_lowpass(None)  # where a staged fit here leaves it (and its cache cleared)
     out = []
-    for (u0, staged, cap), pr in zip(tasks, results):
+    for task, pr in zip(tasks, results):
         if not pr.ok:  # not the model's failure (a lost worker): this fit here
             log.warning("a local fit on a Dask worker failed (%s); fitting it here", pr.error)
-            try:
-                out.append(local_fit(problem, u0, settings, staged, cap))
-            except (SolverError, ParameterError) as e:
-                out.append(e)
+            out.append(here(task))
             continue
         res, ev, counters = pr.value
         problem.add_counters(counters)

@@ -285,13 +285,13 @@ class Problem:
             ev = Evaluation(u, r, True, model, rate)
         except (SolverError, ParameterError) as e:
             ev = self._failed(u, e.message, str(e))
-        self._cache[key] = ev
-        if len(self._cache) > 16:
-            self._cache.popitem(last=False)
+        self.remember(ev)
         return ev
 
-    def _failed(self, u, message: str, error: str) -> Evaluation:
-        """The evaluation of a failed simulation at ``u`` (:data:`FAILED_RESIDUAL`), counted and logged."""
+    def _failed(self, u, message: str, error: str | None = None) -> Evaluation:
+        """The evaluation of a failed simulation at ``u`` (:data:`FAILED_RESIDUAL`), counted and logged
+        (``error``, the recorded text, defaults to ``message``)."""
+        error = message if error is None else error
         self.counters.failures += 1
         vals = self.pvec.values(u)
         where = ", ".join(f"{k} = {v:.6g}" for k, v in vals.items())
@@ -426,42 +426,31 @@ class Problem:
                                 [self.pvec.items[i].name for i in phys])
 
     def _parallel_residuals(self, us) -> list[Evaluation]:
-        """Residuals at several ``u`` (no rates), simulated on the workers, one simulation each.
-
-        A failure of the model there (or a parameter set that is invalid here) counts as it does
-        in :meth:`evaluate`; a point the workers could not simulate for another reason (a lost
-        worker) is evaluated here.
-        """
-        out: list[Evaluation | None] = [None] * len(us)
-        todo = []
-        for k, v in enumerate(us):
-            values = self.pvec.values(v)
-            try:
-                todo.append((k, values, self.pvec.parameter_set(values)))
-            except ParameterError:
-                out[k] = self.evaluate(v, rates=False)  # fails here as it would there
+        """Residuals at several ``u`` (no rates), simulated on the workers, one simulation each
+        (:meth:`simulate_elsewhere`); a failure of the model there counts as it does in
+        :meth:`evaluate`, and a point left to this process is evaluated here."""
+        folds = [self._fold(self.pvec.values(v)) for v in us]
         t0 = time.perf_counter()
-        res = self.simulate_elsewhere(self.sim, [(ps, self._fold(values)[0]) for _, values, ps in todo],
-                                      self.channels) if todo else []
-        if res is None:  # no workers after all: here
-            return [ev if ev is not None else self.evaluate(v, rates=False) for ev, v in zip(out, us)]
+        outcomes = self.simulate_elsewhere(self.sim, us, [grid for grid, _ in folds], self.channels)
+        if outcomes is None:  # no workers after all: here
+            return [self.evaluate(v, rates=False) for v in us]
         self.counters.simulation_s += time.perf_counter() - t0
-        for (k, values, _), pr in zip(todo, res):
-            v = us[k]
-            if not pr.ok:  # not the model's failure
-                log.warning("a simulation on a Dask worker failed (%s); simulating it here", pr.error)
-                out[k] = self.evaluate(v, rates=False)
+        out = []
+        for v, (_, inv), got in zip(us, folds, outcomes):
+            if got is None:
+                out.append(self.evaluate(v, rates=False))
                 continue
             self.counters.simulations += 1
             self.counters.remote_simulations += 1
-            channels, message = pr.value
+            channels, message = got
             if message is not None:
-                out[k] = self._failed(v, message, message)
+                out.append(self._failed(v, message))
                 continue
-            model = self.observed({c: channels[c] for c in self.channels}, values, self._fold(values)[1])
+            values = self.pvec.values(v)
+            model = self.observed({c: channels[c] for c in self.channels}, values, inv)
             r = self._residual(model, values)
-            out[k] = (Evaluation(v, r, True, model) if np.all(np.isfinite(r)) else
-                      self._failed(v, "the simulation returned NaN/Inf", "the simulation returned NaN/Inf"))
+            out.append(Evaluation(v, r, True, model) if np.all(np.isfinite(r)) else
+                       self._failed(v, "the simulation returned NaN/Inf"))
         return out
 
     # ------------------------------------------------------------------ workers
@@ -492,16 +481,37 @@ class Problem:
             self.workers = None
             return None
 
-    def simulate_elsewhere(self, sim: Simulator, items, channels) -> list | None:
-        """Simulations ``[(pset, times), ...]`` by a simulator configured like ``sim``, on the workers.
+    def simulate_elsewhere(self, sim: Simulator, us, times, channels) -> list | None:
+        """Simulations at the fitted coordinates ``us`` by a simulator configured like ``sim``, on the workers.
 
-        Returns one :class:`~xh_dae.parallel.PointResult` per item, its value ``(channels,
-        None)`` or ``(None, message)`` of a failed model
-        (:func:`~xh_dae.estimation.simulate.simulate_point`; the caller counts them), or None
-        when the workers could not be used (:meth:`on_workers`).
+        ``times`` is one grid for all points or one per point. Returns per point ``(channels,
+        None)``, ``(None, message)`` when the model failed there
+        (:func:`~xh_dae.estimation.simulate.simulate_point`), or None when the point is left to
+        the caller's own process: its parameter set is invalid (it fails here as it would
+        there, and is counted as the caller counts it) or the workers failed it for another
+        reason (a lost worker; logged). The caller counts the simulations. None as a whole when
+        the workers could not be used (:meth:`on_workers`).
         """
         settings = sim.worker_settings()
-        return self.on_workers(simulate_point, [(settings, pset, t, tuple(channels)) for pset, t in items])
+        per_point = isinstance(times, (list, tuple))
+        outcomes: list = [None] * len(us)
+        items, where = [], []
+        for k, v in enumerate(us):
+            try:
+                pset = self.pvec.parameter_set(self.pvec.values(v))
+            except ParameterError:
+                continue
+            items.append((settings, pset, times[k] if per_point else times, tuple(channels)))
+            where.append(k)
+        results = self.on_workers(simulate_point, items) if items else []
+        if results is None:
+            return None
+        for k, pr in zip(where, results):
+            if pr.ok:
+                outcomes[k] = pr.value
+            else:
+                log.warning("a simulation on a Dask worker failed (%s); simulating it here", pr.error)
+        return outcomes
 
     def replica(self) -> dict:
         """What :meth:`from_replica` needs to rebuild this problem in another process (picklable):
@@ -532,11 +542,10 @@ class Problem:
         self.counters.failed_points.extend(other.failed_points)
 
     def remember(self, ev: Evaluation) -> None:
-        """Put an evaluation made elsewhere (a replica's, under the same settings) into the cache."""
-        key = np.asarray(ev.u, dtype=float).tobytes()
-        self._cache[key] = ev
-        self._cache.move_to_end(key)
-        while len(self._cache) > 16:
+        """Put an evaluation into the cache (the last 16 are kept): this process's, or one made
+        elsewhere under the same settings (a replica's)."""
+        self._cache[np.asarray(ev.u, dtype=float).tobytes()] = ev
+        if len(self._cache) > 16:
             self._cache.popitem(last=False)
 
     def _sensitivity_columns(self, u, values, phys, dxdu) -> np.ndarray:
