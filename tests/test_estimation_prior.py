@@ -8,11 +8,15 @@ and no lag is computed by hand from its definition.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from xh_dae.cli import fit as cli_fit
-from xh_dae.estimation import GAIN_SIGMA, ParameterVector, Problem, Simulator, load_dataset, synthesize
+from xh_dae.errors import UsageError
+from xh_dae.estimation import (GAIN_SIGMA, GAIN_SIGMA_RANGE, ParameterVector, Problem, Simulator, load_dataset,
+                               synthesize)
 from xh_dae.estimation.parameters import GAIN_PREFIX
 from xh_dae.estimation.result import sandwich_covariance
 from xh_dae.parameters import load_parameter_set
@@ -78,8 +82,19 @@ def test_no_prior_and_a_bad_standard_deviation(params, data):
     assert "prior" not in pv.items[-1].describe()
     described = ParameterVector(params, ["subsidence"], gains=["a_y3"], gain_sigma=0.05).items[-1].describe()
     assert described["prior"] == {"kind": "gaussian", "mean": 1.0, "sigma": 0.05}
-    bad = ParameterVector(params, ["subsidence"], gains=["a_y3"], gain_sigma=0.0)
-    with pytest.raises(Exception, match="standard deviation"):
+    # the library checks the gains' prior against GAIN_SIGMA_RANGE, so fit() and a batch refuse
+    # what --gain-sigma refuses: 1e-320 once reached the fit and failed there as "the simulation
+    # returned NaN/Inf"; no gains fitted: a sigma is not looked at
+    lo, hi = GAIN_SIGMA_RANGE
+    for sigma in (0.0, -0.1, math.nan, math.inf, 1e-320, 0.5 * lo, 2 * hi, "abc"):
+        with pytest.raises(UsageError, match=r"prior standard deviation .* is not in \[0.0001, 1\]"):
+            ParameterVector(params, ["subsidence"], gains=["a_y3"], gain_sigma=sigma)
+    assert ParameterVector(params, ["subsidence"], gains=["a_y3"], gain_sigma=lo).items[-1].prior_sigma == lo
+    assert ParameterVector(params, ["subsidence"], gain_sigma=0.0).items[-1].name == "subsidence"
+    # any other prior is checked where its row is made: finite and > 0
+    bad = ParameterVector(params, ["subsidence"], gains=["a_y3"], gain_sigma=0.05)
+    bad.items[-1].prior_sigma = 0.0
+    with pytest.raises(UsageError, match="standard deviation"):
         Problem(data, bad, Simulator(params))
 
 
@@ -112,7 +127,7 @@ def test_gain_sigma_option(capsys):
     assert f"default {GAIN_SIGMA:g}:" in " ".join(parser.format_help().split())
     # no gains fitted: no prior, and none recorded in fit.json's configuration
     assert cli_fit._gain_prior(parser.parse_args(["x.csv", "--no-gain"])) is None
-    # outside [1e-4, 1] (cli_fit.GAIN_SIGMA_RANGE): 1e-320 once reached the fit and failed there as
+    # outside [1e-4, 1] (GAIN_SIGMA_RANGE): 1e-320 once reached the fit and failed there as
     # "the simulation returned NaN/Inf"; inf is no standard deviation ('none' says no prior)
     for bad in ("0", "-0.1", "nan", "abc", "inf", "1e-320", "2"):
         with pytest.raises(SystemExit) as e:  # argparse's usage error: exit 2, as every usage error

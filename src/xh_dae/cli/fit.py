@@ -246,23 +246,17 @@ def _scan(text: str) -> tuple[int, int]:
         raise UsageError(f"--scan {text!r} is not NLOADxNMASS", "for example --scan 7x4") from None
 
 
-#: the range of ``--gain-sigma``: below 1e-4 (0.01 %, finer than any calibration) the prior row
-#: (g - 1)/σ overflows the fit's steps; above 1 the prior says nothing ('none' says that)
-GAIN_SIGMA_RANGE = (1e-4, 1.0)
-
-
 def _gain_sigma(text: str) -> float:
-    """``--gain-sigma S``: a standard deviation in :data:`GAIN_SIGMA_RANGE`, or ``none`` (no prior:
-    returned as inf)."""
+    """``--gain-sigma S``: a standard deviation in
+    :data:`~xh_dae.estimation.parameters.GAIN_SIGMA_RANGE`, or ``none`` (no prior: returned as inf)."""
+    from ..estimation.parameters import GAIN_SIGMA_RANGE, check_gain_sigma
+
     if text.strip().lower() == "none":
         return math.inf
     lo, hi = GAIN_SIGMA_RANGE
     try:
-        s = float(text)
-        if not lo <= s <= hi:  # also rejects nan and inf
-            raise ValueError
-        return s
-    except ValueError:
+        return check_gain_sigma(text)
+    except UsageError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a standard deviation in [{lo:g}, {hi:g}] or 'none' "
                                          "(for example --gain-sigma 0.02 for a sensor calibrated on site, "
                                          "--gain-sigma none for no prior)") from None

@@ -26,15 +26,15 @@ from .dataset import Dataset, load_dataset
 from .initialise import Initialiser, InitOptions
 from .optimiser import Optimiser, OptimiserOptions
 from .measured import measured_parameters
-from .parameters import (CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, GAIN_SIGMA, MODEL_NUISANCE, FitParameter,
-                         ParameterVector, contact_bounds, parse_fit_names)
+from .parameters import (CONTACT_NUISANCE, DEFAULT_FIT, DERIVED, GAIN_SIGMA, GAIN_SIGMA_RANGE, MODEL_NUISANCE,
+                         FitParameter, ParameterVector, contact_bounds, parse_fit_names)
 from .problem import Problem, noise_level
 from .result import FitResult
 from .simulate import Simulator
 from .synth import synthesize
 
-__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "GAIN_SIGMA", "MODEL_NUISANCE", "Dataset", "FitParameter",
-           "FitResult", "InitOptions", "Initialiser",
+__all__ = ["CONTACT_NUISANCE", "DEFAULT_FIT", "DERIVED", "GAIN_SIGMA", "GAIN_SIGMA_RANGE", "MODEL_NUISANCE",
+           "Dataset", "FitParameter", "FitResult", "InitOptions", "Initialiser",
            "Optimiser", "OptimiserOptions", "ParameterVector", "Problem", "Simulator", "fit",
            "load_dataset", "noise_level", "synthesize"]
 

@@ -90,6 +90,25 @@ BIAS_PREFIX = "bias:"
 GAIN_PREFIX = "gain:"
 #: standard deviation of the sensor gains' prior (module doc, "Prior"): API 670's ±5 % sensitivity tolerance
 GAIN_SIGMA = 0.05
+#: the accepted range of the gains' prior standard deviation: below 1e-4 (0.01 %, finer than any
+#: calibration) the prior row (g - 1)/σ overflows the fit's steps; above 1 the prior says nothing
+#: (a σ of ``None`` says that)
+GAIN_SIGMA_RANGE = (1e-4, 1.0)
+
+
+def check_gain_sigma(sigma: float) -> float:
+    """``sigma`` as a float if it lies in :data:`GAIN_SIGMA_RANGE` (which rejects nan and inf);
+    otherwise a :class:`~xh_dae.errors.UsageError` naming the range."""
+    lo, hi = GAIN_SIGMA_RANGE
+    try:
+        s = float(sigma)
+    except (TypeError, ValueError):
+        s = math.nan
+    if not lo <= s <= hi:
+        raise UsageError(f"the gains' prior standard deviation {sigma!r} is not in [{lo:g}, {hi:g}]",
+                         "give a standard deviation in that range (for example 0.02 for a sensor "
+                         "calibrated on site), or no prior")
+    return s
 
 
 def contact_bounds(name: str, params) -> tuple[float, float]:
@@ -295,7 +314,8 @@ class ParameterVector:
         Add the nuisance phase, a bias for each channel in ``biases`` and a gain for each
         channel in ``gains``.
     gain_sigma
-        Standard deviation of the gains' prior around 1 (module doc, "Prior"); ``None``: none.
+        Standard deviation of the gains' prior around 1 (module doc, "Prior"), within
+        :data:`GAIN_SIGMA_RANGE`; ``None``: none.
     contact
         Model parameters among ``names`` fitted as nuisance: role ``"inertia"`` for those in
         :data:`INERTIA_NUISANCE`, ``"contact"`` for the others.
@@ -332,6 +352,8 @@ class ParameterVector:
             self.items.append(FitParameter(BIAS_PREFIX + ch, "m/s^2", 0.0, -np.inf, np.inf,
                                            kind="nuisance", scale=0.1 * s,
                                            description=f"sensor offset of {ch}"))
+        if gains and gain_sigma is not None:
+            check_gain_sigma(gain_sigma)
         for ch in gains:
             self.items.append(FitParameter(GAIN_PREFIX + ch, "1", 1.0, -np.inf, np.inf,
                                            kind="nuisance", scale=0.1, prior_sigma=gain_sigma,
