@@ -30,7 +30,10 @@ Measured:
    time: wall time, simulations (and how many ran on the workers), the cost in
    simulation-equivalents (wall time over one simulation of the same record, which does not
    depend on the machine's speed), and whether the parallel fit's estimates and intervals are
-   identical to the serial fit's.
+   identical to the serial fit's. On the first record, the cost of the phase column's rates
+   (the time derivatives of the channels) in simulations: by the compiled Function from a run's
+   states, as a fit computes them (at its Jacobians' points only), and by the interpreted one,
+   as every evaluation computed them before.
 
 The last line printed is one JSON object (``median_fit_s``, ``median_fit_mismatch_s``,
 ``max_fit_mismatch_s``, ``median_fit_mismatch_simulations`` and the rest). The machine is
@@ -83,6 +86,13 @@ def mismatch_fits(work: Path, params, workers) -> list[dict]:
             one.forget()
             one.residual(pv.u0())
         sim_s = (time.perf_counter() - t0) / 3
+        if k == 0:
+            rates = rate_costs(truth, data)
+            print(f"rates of the phase column (mismatch record, {rates['points']} times): compiled "
+                  f"{rates['compiled_s']:.3f} s = {rates['compiled_in_simulations']:.2f} simulations, interpreted "
+                  f"{rates['interpreted_s']:.3f} s = {rates['interpreted_in_simulations']:.2f} simulations "
+                  f"(one simulation without them {rates['simulation_s']:.3f} s); a fit computes them at its "
+                  f"Jacobians' points only, from the states of the run there", flush=True)
         first = None
         for w in workers:
             t0 = time.perf_counter()
@@ -93,7 +103,7 @@ def mismatch_fits(work: Path, params, workers) -> list[dict]:
                                                   and r.estimates[n].ci95 == first.estimates[n].ci95
                                                   for n in r.estimates)
             first = first or r
-            rows.append({"truth": over, "workers": w or 1, "wall_s": wall, "simulations": r.evaluations["simulations"],
+            rows.append({"rates": rates, "truth": over, "workers": w or 1, "wall_s": wall, "simulations": r.evaluations["simulations"],
                          "remote_simulations": r.evaluations.get("remote_simulations", 0),
                          "simulation_s": sim_s, "in_simulations": wall / sim_s, "chi2": r.chi2_reduced,
                          "ok": r.ok, "d_err_pct": 100 * (d.value / 3.0e-4 - 1),
@@ -105,6 +115,38 @@ def mismatch_fits(work: Path, params, workers) -> list[dict]:
                   + ("" if same is None else f", estimates and intervals identical to the serial fit's: {same}"),
                   flush=True)
     return rows
+
+
+def rate_costs(pset, data) -> dict:
+    """Cost of the phase column's rates on ``data``'s folded grid (best of 3): computed from a run's
+    states by the compiled Function (what a fit does) and by the interpreted one (the CasADi
+    virtual machine, what every evaluation computed before the rates were computed on demand)."""
+    from xh_dae.estimation import Simulator
+    from xh_dae.estimation.simulate import fold
+    from xh_dae.physics.kinematics import crank_speed
+
+    sim = Simulator(pset)
+    omega = crank_speed(pset)
+    grid, _ = fold(omega * (data.time - data.time[0]), omega)
+    channels = list(data.channels)
+    sim.simulate(pset, grid, channels, rates=True)  # load the code
+
+    def best(fn):
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    out = sim.simulate(pset, grid, channels)
+    t_sim = best(lambda: sim.simulate(pset, grid, channels))
+    t_compiled = best(out.rates_later)
+    g, X, Z, pv, _ = out.rates_later.args  # the run's states, as rates_later holds them
+    t_vm = best(lambda: sim.dae.algebraic_rates(g, X, Z, pv, compiled=False))
+    return {"points": int(grid.size), "simulation_s": t_sim, "compiled_s": t_compiled,
+            "interpreted_s": t_vm, "compiled_in_simulations": t_compiled / t_sim,
+            "interpreted_in_simulations": t_vm / t_sim}
 
 
 def make_data(path: Path, seed: int) -> None:
@@ -290,6 +332,8 @@ def main(argv=None) -> int:
             "median_fit_mismatch_simulations": statistics.median(r["simulations"] for r in default),
             "median_fit_mismatch_in_simulations": statistics.median(r["in_simulations"] for r in default),
             "fit_mismatch_workers": n_par,
+            "phase_rates_in_simulations": {"compiled": mm[0]["rates"]["compiled_in_simulations"],
+                                           "interpreted": mm[0]["rates"]["interpreted_in_simulations"]},
             "parallel_identical_to_serial": all(r["same_as_serial"] is not False for r in mm),
             "target_median_fit_mismatch_s": 30.0, "target_max_fit_mismatch_s": 120.0,
             "fit_mismatch": mm,

@@ -50,8 +50,10 @@ Jacobian :math:`\partial r/\partial u`:
 
 The phase column is exact in both: :math:`\partial r/\partial\varphi = g_c \dot y^{model}/(\omega\sigma)`
 with the time derivative from the DAE's algebraic equations
-(:mod:`~xh_dae.estimation.simulate`), computed with every residual evaluation except at the
-forward-difference points (the rates cost up to a third of a simulation); a bias column is :math:`1/\sigma_c`, a gain column :math:`y^{model}_c/\sigma_c`.
+(:meth:`~xh_dae.solvers.MechanismDAE.algebraic_rates`), computed only at the Jacobian's point,
+from the states of the last evaluation when it is that point (no new integration; the rates cost
+up to a third of a simulation, and most evaluations are trial or scan points that need none); a
+bias column is :math:`1/\sigma_c`, a gain column :math:`y^{model}_c/\sigma_c`.
 """
 
 from __future__ import annotations
@@ -189,6 +191,8 @@ class Problem:
             self._fixed_fold = (np.asarray(dataset.time, dtype=float), np.arange(dataset.n))
         self._runner = None
         self._last_sensitivity_jacobian: tuple = (None, None)
+        #: (key of the last evaluation, its rates computed on demand from its run's states)
+        self._rates_later: tuple = (None, None)
         self.lowpass_hz: float | None = None
         self._sos = None
 
@@ -201,7 +205,7 @@ class Problem:
         use = cutoff_hz is not None and cutoff_hz < 0.9 * nyquist
         self.lowpass_hz = float(cutoff_hz) if use else None
         self._sos = butter(4, cutoff_hz / nyquist, output="sos") if use else None
-        self._cache.clear()
+        self._clear_cache()
 
     def band_limit(self, x: np.ndarray) -> np.ndarray:
         """The residual-shaped ``x`` (a vector or columns) through the residual's filter (prior rows as they are)."""
@@ -246,8 +250,10 @@ class Problem:
         return {c: values.get(GAIN_PREFIX + c, 1.0) * v[inv] + values.get(BIAS_PREFIX + c, 0.0)
                 for c, v in raw.items()}
 
-    def model_channels(self, u, rates: bool = False) -> tuple[dict, dict | None]:
-        """Simulated channels (gain and bias included) on the samples at ``u``; raises on failure."""
+    def model_channels(self, u, rates: bool = False) -> tuple[dict, object]:
+        """Simulated channels (gain and bias included) on the samples at ``u``, and their time
+        derivatives (gain included): a dict with ``rates``, else a callable computing that dict
+        from the run's states (no new integration). Raises on failure."""
         values = self.pvec.values(u)
         pset = self.pvec.parameter_set(values)
         grid, inv = self._fold(values)
@@ -258,22 +264,25 @@ class Problem:
             self.counters.simulations += 1
             self.counters.simulation_s += time.perf_counter() - t0
         model = self.observed({c: out.channels[c] for c in self.channels}, values, inv)
-        rate = {c: values.get(GAIN_PREFIX + c, 1.0) * out.rates[c][inv] for c in self.channels} if rates else None
-        return model, rate
+
+        def folded(raw: dict) -> dict:
+            return {c: values.get(GAIN_PREFIX + c, 1.0) * raw[c][inv] for c in self.channels}
+
+        return model, (folded(out.rates) if rates else lambda: folded(out.rates_later()))
 
     def _stack(self, model: dict) -> np.ndarray:
         return np.concatenate([model[c] for c in self.channels])
 
-    def evaluate(self, u, rates: bool | None = None) -> Evaluation:
+    def evaluate(self, u, rates: bool = False) -> Evaluation:
         """Residual at ``u`` (cached); a failed simulation gives :data:`FAILED_RESIDUAL`.
 
-        ``rates``: also the model's time derivatives (the phase column); default when the phase
-        is fitted. The forward-difference points do without (they cost up to a third of a
-        simulation); :meth:`jacobian` computes them at its point if they are missing.
+        ``rates``: also the model's time derivatives (the phase column). Without, the last
+        evaluation keeps the means to compute them from its run's states, which
+        :meth:`jacobian` uses at that point (module doc).
         """
         u = np.asarray(u, dtype=float).copy()
         key = u.tobytes()
-        rates = self.pvec.has_phase if rates is None else bool(rates)
+        rates = bool(rates)
         if key in self._cache and (not rates or self._cache[key].rates is not None or not self._cache[key].ok):
             self._cache.move_to_end(key)
             return self._cache[key]
@@ -282,7 +291,9 @@ class Problem:
             r = self._residual(model, self.pvec.values(u))
             if not np.all(np.isfinite(r)):
                 raise SolverError("the simulation returned NaN/Inf", "check the parameter values")
-            ev = Evaluation(u, r, True, model, rate)
+            ev = Evaluation(u, r, True, model, rate if rates else None)
+            if not rates and self.pvec.has_phase:
+                self._rates_later = (key, rate)
         except (SolverError, ParameterError) as e:
             ev = self._failed(u, e.message, str(e))
         self.remember(ev)
@@ -321,18 +332,23 @@ class Problem:
     def forget(self) -> None:
         """Drop the cached evaluations and the kept sensitivity Jacobian (the next call simulates
         again; e.g. to time one)."""
-        self._cache.clear()
+        self._clear_cache()
         self._last_sensitivity_jacobian = (None, None)
+
+    def _clear_cache(self) -> None:
+        """Drop the cached evaluations and the last one's rates (settings changed)."""
+        self._cache.clear()
+        self._rates_later = (None, None)
 
     def set_warmup(self, revolutions: int) -> None:
         """Simulate ``revolutions`` warm-up revolutions from now on (clears the cache)."""
         self.sim.warmup = int(revolutions)
-        self._cache.clear()
+        self._clear_cache()
 
     def set_rtol(self, rtol: float) -> None:
         """Simulate at IDAS relative tolerance ``rtol`` from now on (clears the cache)."""
         self.sim.set_rtol(rtol)
-        self._cache.clear()
+        self._clear_cache()
 
     def periodicity(self, u) -> dict:
         """How much one more warm-up revolution changes the model at ``u``.
@@ -372,8 +388,9 @@ class Problem:
         values = self.pvec.values(u)
         dxdu = self.pvec.dx_du(u)
         if self.pvec.has_phase and base.rates is None:
+            later = self._rates_later[1] if self._rates_later[0] == base.u.tobytes() else None
             try:
-                _, base.rates = self.model_channels(u, rates=True)
+                base.rates = later() if later is not None else self.model_channels(u, rates=True)[1]
             except (SolverError, ParameterError) as e:  # simulated a moment ago: should not happen
                 log.warning("rates at the Jacobian's point failed (%s); phase column set to zero", e)
                 base.rates = {c: np.zeros(self.data.n) for c in self.channels}

@@ -21,7 +21,10 @@ accelerations is needed; it follows from the algebraic equations
     \frac{\partial g}{\partial z}\,\dot z = -\Bigl(\frac{\partial g}{\partial t}
         + \frac{\partial g}{\partial x}\,\dot x\Bigr), \qquad \dot x = f(t, x, z, p),
 
-evaluated exactly at every output time.
+evaluated exactly at every output time
+(:meth:`~xh_dae.solvers.MechanismDAE.algebraic_rates`, compiled with the model), from the run's
+states: :attr:`SimOutput.rates_later` computes them after the run, for the one evaluation
+whose Jacobian needs them.
 """
 
 from __future__ import annotations
@@ -32,7 +35,6 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError, SolverError
@@ -67,6 +69,9 @@ class SimOutput:
         Label -> time derivative [m/s³] (``rates=True``).
     sensitivities : dict of str to ndarray (n, k) or None
         Label -> derivative with respect to the ``wrt`` parameters.
+    rates_later : callable or None
+        ``rates_later()`` -> the ``rates`` of this run, computed from its states without a new
+        integration (:meth:`Simulator.simulate`: asked for only where needed).
     stats : dict
         ``wall_s``, ``nsteps``.
     outputs : dict of str to ndarray
@@ -78,6 +83,7 @@ class SimOutput:
     sensitivities: dict | None = None
     stats: dict = field(default_factory=dict)
     outputs: dict = field(default_factory=dict)
+    rates_later: object = None
 
 
 @dataclass
@@ -109,18 +115,6 @@ def fold(theta: np.ndarray, omega: float, tol: float = 1e-9) -> tuple[np.ndarray
     inverse = np.empty(t.size, dtype=int)
     inverse[order] = group
     return grid, inverse
-
-
-@functools.lru_cache(maxsize=8)
-def _rate_function(dae) -> ca.Function:
-    """``(t, x, z, p) -> dz/dt`` of the DAE's algebraic states (module doc)."""
-    t, x, z, p = dae.t, dae.x, dae.z, dae.p
-    jz = ca.jacobian(dae.alg, z)
-    rhs = ca.jacobian(dae.alg, t) + ca.jtimes(dae.alg, x, dae.ode)
-    parts = ca.Function("rate_parts", [t, x, z, p], [jz, rhs])
-    T, X, Z, P = ca.MX.sym("t"), ca.MX.sym("x", dae.nx), ca.MX.sym("z", dae.nz), ca.MX.sym("p", dae.np)
-    J, r = parts(T, X, Z, P)
-    return ca.Function("z_rate", [T, X, Z, P], [-ca.solve(J, r)])
 
 
 class Simulator:
@@ -278,19 +272,18 @@ class Simulator:
                                  self.crank_angle(pset, tt + origin)), 2 * math.pi)),
                              **self._options())
         out = {ch: sol.a[:, self._coord[ch]].copy() for ch in channels}
-        rate = None
-        if rates:
-            n = grid.size
-            fn = _rate_function(self.dae).map(n, "serial")
-            X = np.concatenate([sol.q, sol.v, sol.aux], axis=1).T
-            Z = np.concatenate([sol.a, sol.lam], axis=1).T
-            pv = self.dae.parameter_vector(values)
-            P = np.repeat(pv.reshape(-1, 1), n, axis=1)
-            zd = np.asarray(fn(grid.reshape(1, -1), X, Z, P))
-            rate = {ch: zd[self._coord[ch]].copy() for ch in channels}
         stats = {"wall_s": time.perf_counter() - wall, "nsteps": int(sol.stats.get("nsteps", 0)),
                  "compiled": bool(sol.stats.get("compiled"))}
-        return SimOutput(out, rate, None, stats, {k: np.asarray(sol[k]).copy() for k in outputs})
+        later = functools.partial(self._rates, grid, np.concatenate([sol.q, sol.v, sol.aux], axis=1).T,
+                                  np.concatenate([sol.a, sol.lam], axis=1).T,
+                                  self.dae.parameter_vector(values), tuple(channels))
+        return SimOutput(out, later() if rates else None, None, stats,
+                         {k: np.asarray(sol[k]).copy() for k in outputs}, rates_later=later)
+
+    def _rates(self, grid, X, Z, pv, channels) -> dict:
+        """Label -> time derivative of the channel [m/s³] from a run's states (module doc)."""
+        zd = self.dae.algebraic_rates(grid, X, Z, pv, compiled=None if self.compiled else False)
+        return {ch: zd[self._coord[ch]].copy() for ch in channels}
 
     def sensitivity_dae(self, wrt: tuple[str, ...]):
         """The :class:`~xh_dae.solvers.SensitivityDAE` for model parameters ``wrt`` (cached)."""

@@ -162,6 +162,13 @@ class MechanismDAE:
                                      [ca.densify(A.g), ca.densify(gdot), ca.densify(A.outputs)],
                                      ["t", "x", "z", "p"],
                                      ["g", "gdot", "y"])
+        # dz/dt from the algebraic equations (algebraic_rates): an MX Function, so that the
+        # nz x nz system is solved numerically (CasADi's QR) at each point, not symbolically
+        parts = ca.Function(f"{cn}_rate_parts", [t, self.x, self.z, self.p],
+                            [Kz, ca.jacobian(self.alg, t) + ca.jtimes(self.alg, self.x, self.ode)])
+        Kr, rr = parts(T, X, Z, P)
+        self._post_rate = ca.Function(f"{cn}_post_rate", [T, X, Z, P], [-ca.solve(Kr, rr)],
+                                      ["t", "x", "z", "p"], ["zdot"])
         self._s_init = ca.Function("s_init", [self.p], [A.s_init])
         self._xdot = ca.Function("xdot", [t, self.x, self.z, self.p], [self.ode])
         for fn in (self.dae_function, self.constraint_function, self.output_function):
@@ -404,7 +411,7 @@ class MechanismDAE:
         if level not in self._oracles:
             oracle, lib = _compile.compiled_or_interpreted(
                 self.dae_function, compiled, level, tag=_cname(self.name),
-                extra=(self._post_alg, self._post_out))
+                extra=(self._post_alg, self._post_out, self._post_rate))
             if lib is None:  # no compiler / failed: do not cache, a later call may succeed
                 return oracle, False
             self.libraries[level] = lib
@@ -412,7 +419,8 @@ class MechanismDAE:
             if not self._post:
                 try:
                     self._post = {"alg": lib.load(self._post_alg.name()),
-                                  "out": lib.load(self._post_out.name())}
+                                  "out": lib.load(self._post_out.name()),
+                                  "rate": lib.load(self._post_rate.name())}
                 except RuntimeError as exc:  # pragma: no cover - loader problems
                     log.warning("%s: compiled output functions unavailable (%s)", self.name,
                                 str(exc).splitlines()[0][:200])
@@ -586,10 +594,35 @@ class MechanismDAE:
                               self.parameter_vector(p), dict(stats or {}), compiled=compiled)
 
     def _post_function(self, which: str, compiled: bool | None) -> ca.Function:
-        """Post-processing Function ``which`` ("alg", "out"): compiled if available and wanted."""
+        """Post-processing Function ``which`` ("alg", "out", "rate"): compiled if available and wanted."""
         if compiled is not False and which in self._post:
             return self._post[which]
-        return self._post_alg if which == "alg" else self._post_out
+        return {"alg": self._post_alg, "out": self._post_out, "rate": self._post_rate}[which]
+
+    def algebraic_rates(self, grid, xf, zf, pv, compiled: bool | None = None) -> np.ndarray:
+        r"""Time derivatives of the algebraic states at the output times, ``(nz, N)``.
+
+        From the algebraic equations :math:`0 = g(t, x, z, p)` of the index-1 DAE:
+        :math:`\partial g/\partial z\,\dot z = -(\partial g/\partial t + \partial g/\partial x\,\dot x)`
+        with :math:`\dot x` from the ODE part, solved at every point (exact, no differencing).
+
+        Parameters
+        ----------
+        grid
+            Output times (N).
+        xf, zf
+            Differential and algebraic states there, ``(nx, N)`` and ``(nz, N)`` (a solution's
+            ``q, v, aux`` and ``a, lam`` transposed and stacked).
+        pv
+            Full parameter vector (:meth:`parameter_vector`).
+        compiled
+            Use the compiled Function (default: if the DAE has been compiled).
+        """
+        grid = np.asarray(grid, dtype=float)
+        N = grid.size
+        P = np.repeat(np.asarray(pv, dtype=float).reshape(-1, 1), N, axis=1)
+        fn = self._mapped(self._post_function("rate", compiled), N)
+        return evaluate(fn, {"t": grid.reshape(1, -1), "x": xf, "z": zf, "p": P}, ("zdot",))["zdot"]
 
     def _exact_z(self, T, xf, zf, P, compiled: bool | None) -> np.ndarray:
         """``z`` solving ``alg(x, z) = 0`` at every output time (Newton from IDAS's ``zf``).
