@@ -353,7 +353,7 @@ class ParameterVector:
                                            kind="nuisance", scale=0.1 * s,
                                            description=f"sensor offset of {ch}"))
         if gains and gain_sigma is not None:
-            check_gain_sigma(gain_sigma)
+            gain_sigma = check_gain_sigma(gain_sigma)
         for ch in gains:
             self.items.append(FitParameter(GAIN_PREFIX + ch, "1", 1.0, -np.inf, np.inf,
                                            kind="nuisance", scale=0.1, prior_sigma=gain_sigma,
