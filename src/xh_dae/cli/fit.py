@@ -180,6 +180,9 @@ def build_parser():
                         "converged (exit 1; default 1.10)")
     f.add_argument("--max-evaluations", type=int, default=60, metavar="N",
                    help="function evaluations of the final least-squares fit (default 60)")
+    f.add_argument("--secant", type=int, default=3, metavar="K",
+                   help="Broyden-updated Jacobians between two computed ones in the least-squares fits (each "
+                        "computed one costs a simulation per physical parameter; default 3, 0: compute every one)")
     f.add_argument("--no-init", action="store_true",
                    help="skip the robust initialisation (start the fit from the parameter values)")
     f.add_argument("--scan", default="7x4", metavar="NLOADxNMASS",
@@ -324,7 +327,7 @@ def _options(args):
         args.workers = single_fit_workers(args.workers)
     opts = OptimiserOptions(jacobian=args.jacobian, workers=None if args.batch else args.workers, loss=args.loss,
                             f_scale=args.f_scale, max_evaluations=args.max_evaluations, ci=args.ci,
-                            chi2_max=args.chi2_max,
+                            chi2_max=args.chi2_max, secant=args.secant,
                             **({} if args.model_error is None else {"model_error": args.model_error}),
                             init=InitOptions(enabled=not args.no_init, scan=_scan(args.scan)))
     opts.validate()
@@ -352,6 +355,7 @@ def _configuration(args, params, names, bounds) -> dict:
         "time_col": args.time_col, "channel_map": list(args.channel),
         "accel_units": args.accel_units, "loss": args.loss, "f_scale": args.f_scale,
         "jacobian": args.jacobian, "workers": args.workers, "max_evaluations": args.max_evaluations,
+        "secant": args.secant,
         "init": not args.no_init, "scan": list(_scan(args.scan)), "rod_modes": args.rod_modes,
         "rtol": args.rtol, "warmup": args.warmup, "compiled": not args.interpreted, "ci": args.ci,
         "chi2_max": args.chi2_max, "model_error": args.model_error,

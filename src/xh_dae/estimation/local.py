@@ -4,6 +4,21 @@ r"""The local fit: bounded least squares from one start, in this process or on a
 ``trf``, ``x_scale="jac"``; :mod:`~xh_dae.estimation.optimiser`, module doc), optionally staged:
 first on the residual band-limited to each ``continuation`` cut-off, then on the full residual.
 
+Secant Jacobians (``secant`` = k ≥ 1, least-squares loss). ``trf`` asks for the Jacobian at
+every accepted point; a forward-difference Jacobian costs one simulation per physical
+parameter (seven with the contact nuisances and the crosshead mass), so the Jacobians are
+most of a fit's simulations. :class:`SecantJacobian` computes it (:meth:`Problem.jacobian
+<xh_dae.estimation.problem.Problem.jacobian>`) at the first point and after every k
+Broyden-updated ones, :math:`J \leftarrow J + (\Delta r - J\Delta u)\,\Delta u^\mathsf{T}/
+\Delta u^\mathsf{T}\Delta u` (:func:`~xh_dae.estimation.numerics.broyden_update`), which costs
+none. The update is refused, and the Jacobian computed, when the last step's linear
+prediction missed the residual change by more than :attr:`SecantJacobian.TRUST` of it (the
+secant then says little about the slope); the nuisance columns, which cost no simulation, are
+always computed. Only the path differs: every end point is one at which ``trf``'s tolerances
+were met, and the polish and the covariance use an exact Jacobian at it
+(:mod:`~xh_dae.estimation.optimiser`). What it saves and what it changes:
+``reports/estimation/mismatch/discussion.md``.
+
 :func:`local_fits` runs several independent local fits at once on the Dask workers of the
 problem's parallel finite differences (:attr:`Problem.parallel
 <xh_dae.estimation.problem.Problem.parallel>`), each on a replica of the problem
@@ -22,6 +37,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import ParameterError, SolverError
+from .numerics import broyden_update
 from .problem import Problem
 
 log = logging.getLogger(__name__)
@@ -40,6 +56,7 @@ class LocalSettings:
     gtol: float
     continuation: tuple
     continuation_evaluations: int
+    secant: int
 
     @classmethod
     def of(cls, options) -> LocalSettings:
@@ -73,18 +90,62 @@ def local_fit(problem: Problem, u0: np.ndarray, settings: LocalSettings, staged:
     s = settings
     u = np.asarray(u0, dtype=float)
     bounds = problem.pvec.u_bounds
+
+    def jac():  # a new one per least_squares run: its secant state is that run's
+        return SecantJacobian(problem, s.secant) if s.secant > 0 and s.loss == "linear" else problem.jacobian
     if staged:
         for fc in s.continuation:
             problem.set_lowpass(fc)
             try:
-                u = least_squares(problem.residual, u, jac=problem.jacobian, bounds=bounds, method="trf",
+                u = least_squares(problem.residual, u, jac=jac(), bounds=bounds, method="trf",
                                   x_scale="jac", loss=s.loss, f_scale=s.f_scale,
                                   max_nfev=s.continuation_evaluations, xtol=1e-4, ftol=1e-4, gtol=s.gtol).x
             finally:
                 problem.set_lowpass(None)
-    return least_squares(problem.residual, u, jac=problem.jacobian, bounds=bounds, method="trf",
+    return least_squares(problem.residual, u, jac=jac(), bounds=bounds, method="trf",
                          x_scale="jac", loss=s.loss, f_scale=s.f_scale,
                          max_nfev=max_evaluations or s.max_evaluations, xtol=s.xtol, ftol=s.ftol, gtol=s.gtol)
+
+
+class SecantJacobian:
+    """The Jacobian callable of one ``least_squares`` run (module doc, "Secant Jacobians").
+
+    Parameters
+    ----------
+    problem
+        The fitted problem; :meth:`Problem.jacobian
+        <xh_dae.estimation.problem.Problem.jacobian>` computes the Jacobian.
+    secant
+        Broyden-updated Jacobians between two computed ones.
+    """
+
+    #: relative miss of the last step's linear prediction above which the update is refused
+    TRUST = 0.5
+
+    def __init__(self, problem: Problem, secant: int):
+        self.problem, self.secant = problem, int(secant)
+        self.nuisance = [i for i, it in enumerate(problem.pvec.items) if it.kind == "nuisance"]
+        self.last = None  # (u, r, J) of the last call
+        self.updated = 0  # updates since the last computed Jacobian
+
+    def __call__(self, u) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        r = self.problem.residual(u)  # cached: trf evaluated it
+        J = None
+        if self.last is not None and self.updated < self.secant:
+            u0, r0, J0 = self.last
+            du, dr = u - u0, r - r0
+            if np.any(du) and np.linalg.norm(dr - J0 @ du) <= self.TRUST * np.linalg.norm(dr):
+                J = broyden_update(J0, dr, du)
+                if self.nuisance:
+                    J[:, self.nuisance] = self.problem.jacobian(u, physical=False)[:, self.nuisance]
+                self.updated += 1
+                self.problem.counters.secant_updates += 1
+        if J is None:
+            J = self.problem.jacobian(u)
+            self.updated = 0
+        self.last = (u.copy(), r.copy(), J)
+        return J.copy()
 
 
 def _local_point(item):

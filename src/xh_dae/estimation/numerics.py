@@ -1,4 +1,4 @@
-r"""Estimation numerics: one forward-difference Jacobian and one bounded Broyden–Levenberg–Marquardt.
+r"""Estimation numerics: one forward-difference Jacobian, one Broyden update, one bounded Broyden–Levenberg–Marquardt.
 
 The initialisation (:mod:`~xh_dae.estimation.initialise`, smoothed-feature costs) and the profile
 re-fits (:mod:`~xh_dae.estimation.profile`) minimise small least-squares problems in which every
@@ -32,7 +32,8 @@ Conventions (one for every caller):
   useful length within the 6–16 evaluations the callers allow (the initialisation's starting
   values, and with them the committed studies, were obtained with it; ×10/÷10 changed the
   refined feature costs by up to a factor 10 either way on the same records).
-* Jacobian: after every evaluated trial, Broyden's rank-one update
+* Jacobian: after every evaluated trial, Broyden's rank-one update (:func:`broyden_update`,
+  also the fit's secant Jacobians, :mod:`~xh_dae.estimation.local`)
   :math:`J \leftarrow J + (\Delta f - J\delta)\,\delta^\mathsf{T}/\delta^\mathsf{T}\delta`
   (one evaluation per iteration instead of p + 1). With a ``jacobian`` callable, a step rejected
   while the Jacobian was not computed at the current point makes it recomputed there (once per
@@ -141,6 +142,12 @@ class LMResult:
     evaluations: int  # of ``fun``, a Jacobian counted at its cost
     jac: np.ndarray  # the (updated) Jacobian at the end
     converged: bool = True  # a stop rule ended it, not the evaluation budget
+
+
+def broyden_update(J: np.ndarray, df: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    r"""Broyden's rank-one update :math:`J + (\Delta f - J\delta)\,\delta^\mathsf{T}/\delta^\mathsf{T}\delta`
+    (a new array): the least change of ``J`` that maps the step ``dx`` to the change ``df``."""
+    return J + np.outer(df - J @ dx, dx) / float(dx @ dx)
 
 
 def _solve(J: np.ndarray, f: np.ndarray, lam: float) -> np.ndarray:
@@ -252,7 +259,7 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
         f_new = np.asarray(f_new, dtype=float)
         c_new = 0.5 * float(f_new @ f_new)
         if c_new < c:
-            J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
+            J = broyden_update(J, f_new - f, dx)
             gain = c - c_new
             x, f, c = x_new, f_new, c_new
             lam = max(lam / LAMBDA_DOWN, LAMBDA_MIN)
@@ -265,6 +272,6 @@ def broyden_lm(fun: Residual, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
             nfev += cost_j
             fresh = True
         else:
-            J = J + np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
+            J = broyden_update(J, f_new - f, dx)
             lam *= LAMBDA_UP
     return LMResult(x, f, c, True, nfev, J, converged)

@@ -26,7 +26,9 @@ Jacobian. The iterations use serial forward differences (step 1e-4 in ``u``, a f
 of column error against the sensitivities, harmless for Gauss–Newton): one simulation per
 parameter, where IDAS forward sensitivities take the time of about 4 per parameter (integrated
 over one more warm-up revolution,
-:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`). The covariance uses
+:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`). Between two computed
+Jacobians ``secant`` (3) accepted points get Broyden-updated ones, which cost no simulation
+(:mod:`~xh_dae.estimation.local`, "Secant Jacobians"; 0 computes every one). The covariance uses
 one sensitivity Jacobian at the optimum (``covariance_jacobian``), so the standard errors carry
 no finite-difference error.
 
@@ -146,6 +148,7 @@ class OptimiserOptions:
     max_restarts: int = 2
     continuation: tuple = (300.0,)
     continuation_evaluations: int = 15
+    secant: int = 3
     valley: WalkOptions = field(default_factory=WalkOptions)
     ci: str = "sandwich"
     hac_lag_deg: float = HAC_LAG_DEG
@@ -169,6 +172,9 @@ class OptimiserOptions:
                              "use sensitivities, fd or same")
         if self.max_evaluations < 2:
             raise UsageError("--max-evaluations must be >= 2", "e.g. 60")
+        if isinstance(self.secant, bool) or not isinstance(self.secant, int) or self.secant < 0:
+            raise UsageError(f"--secant {self.secant!r} must be an integer >= 0",
+                             "Broyden-updated Jacobians between computed ones, e.g. 3 (0: every Jacobian computed)")
         if self.ci not in CI_METHODS:
             raise UsageError(f"unknown --ci {self.ci!r}", f"use one of {', '.join(CI_METHODS)}")
         if self.max_restarts < 0:
@@ -191,7 +197,7 @@ class OptimiserOptions:
                                              "max_starts", "max_starts_thorough", "periodic_tol",
                                              "max_warmup", "polish_tol", "polish_rounds", "chi2_max", "max_restarts", "ci",
                                              "continuation",
-                                             "continuation_evaluations",
+                                             "continuation_evaluations", "secant",
                                              "hac_lag_deg", "model_error")}
         d["profile"] = dict(self.profile.__dict__)
         d["init"] = dict(self.init.__dict__)

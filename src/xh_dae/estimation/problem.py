@@ -112,11 +112,15 @@ class Evaluation:
 
 @dataclass
 class Counters:
-    """Work done: simulations, sensitivity solves, Jacobians, failures, time in each."""
+    """Work done: simulations, sensitivity solves, Jacobians, failures, time in each.
+
+    ``jacobians`` counts the Jacobians computed with their model columns, ``secant_updates``
+    the Broyden-updated ones used instead (:mod:`~xh_dae.estimation.local`)."""
 
     simulations: int = 0
     sensitivity_solves: int = 0
     jacobians: int = 0
+    secant_updates: int = 0
     failures: int = 0
     remote_simulations: int = 0
     simulation_s: float = 0.0
@@ -125,7 +129,8 @@ class Counters:
 
     def to_dict(self) -> dict:
         return {"simulations": self.simulations, "sensitivity_solves": self.sensitivity_solves,
-                "jacobians": self.jacobians, "failed_simulations": self.failures,
+                "jacobians": self.jacobians, "secant_updates": self.secant_updates,
+                "failed_simulations": self.failures,
                 "remote_simulations": self.remote_simulations,
                 "simulation_s": self.simulation_s, "jacobian_s": self.jacobian_s}
 
@@ -417,7 +422,8 @@ class Problem:
             J[:, nuisance] = self.band_limit(J[:, nuisance])
         for k, (i, _, sd) in enumerate(self.priors):  # ∂r_prior/∂u
             J[nd + k, i] = dxdu[i] / sd
-        self.counters.jacobians += 1
+        if phys:  # the nuisance columns alone are not counted as a Jacobian
+            self.counters.jacobians += 1
         self.counters.jacobian_s += time.perf_counter() - t0
         if self.jacobian_method == "sensitivities":
             self._last_sensitivity_jacobian = (key, J.copy())
@@ -555,6 +561,7 @@ class Problem:
         self.counters.remote_simulations += other.simulations
         self.counters.sensitivity_solves += other.sensitivity_solves
         self.counters.jacobians += other.jacobians
+        self.counters.secant_updates += other.secant_updates
         self.counters.failures += other.failures
         self.counters.failed_points.extend(other.failed_points)
 
