@@ -180,9 +180,11 @@ def build_parser():
                         "converged (exit 1; default 1.10)")
     f.add_argument("--max-evaluations", type=int, default=60, metavar="N",
                    help="function evaluations of the final least-squares fit (default 60)")
-    f.add_argument("--secant", type=int, default=3, metavar="K",
+    f.add_argument("--secant", type=int, default=0, metavar="K",
                    help="Broyden-updated Jacobians between two computed ones in the least-squares fits (each "
-                        "computed one costs a simulation per physical parameter; default 3, 0: compute every one)")
+                        "computed one costs a simulation per physical parameter): 3 takes about 30 %% fewer "
+                        "simulations, but a model-error minimum may go unconfirmed (exit 1); default 0, every "
+                        "one computed")
     f.add_argument("--no-init", action="store_true",
                    help="skip the robust initialisation (start the fit from the parameter values)")
     f.add_argument("--scan", default="7x4", metavar="NLOADxNMASS",

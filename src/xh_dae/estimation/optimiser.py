@@ -26,9 +26,12 @@ Jacobian. The iterations use serial forward differences (step 1e-4 in ``u``, a f
 of column error against the sensitivities, harmless for Gauss–Newton): one simulation per
 parameter, where IDAS forward sensitivities take the time of about 4 per parameter (integrated
 over one more warm-up revolution,
-:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`). Between two computed
-Jacobians ``secant`` (3) accepted points get Broyden-updated ones, which cost no simulation
-(:mod:`~xh_dae.estimation.local`, "Secant Jacobians"; 0 computes every one). The covariance uses
+:meth:`~xh_dae.estimation.simulate.Simulator.simulate_with_sensitivities`). With ``secant`` = k
+≥ 1, k accepted points between two computed Jacobians get Broyden-updated ones, which cost no
+simulation (:mod:`~xh_dae.estimation.local`, "Secant Jacobians"). Off by default (0): its less
+precise stops leave two starts that end in one minimum further apart than
+:mod:`~xh_dae.estimation.confirm` accepts, so a minimum of pure model error goes unconfirmed
+(``reports/estimation/mismatch/discussion.md``). The covariance uses
 one sensitivity Jacobian at the optimum (``covariance_jacobian``), so the standard errors carry
 no finite-difference error.
 
@@ -148,7 +151,7 @@ class OptimiserOptions:
     max_restarts: int = 2
     continuation: tuple = (300.0,)
     continuation_evaluations: int = 15
-    secant: int = 3
+    secant: int = 0
     valley: WalkOptions = field(default_factory=WalkOptions)
     ci: str = "sandwich"
     hac_lag_deg: float = HAC_LAG_DEG
