@@ -27,8 +27,9 @@ def test_broyden_update_is_the_least_change_that_maps_the_step():
 
 
 class _Toy:
-    """A problem stand-in: r(u) = A u + c (u0 u1)^k, parameters 0-1 'model', 2 'nuisance' (its
-    column computed without cost), and a count of the model Jacobians asked for."""
+    """A problem stand-in: r(u) = A u + k u0 u1 v (k the curvature, v a fixed vector), parameters
+    0-1 'model', 2 'nuisance' (its column computed without cost), and a count of the model
+    Jacobians asked for."""
 
     def __init__(self, curvature: float):
         self.A = np.array([[1.0, 0.2, 0.5], [0.3, 2.0, -0.5], [0.0, 1.0, 1.0], [1.0, -1.0, 2.0]])
@@ -97,7 +98,7 @@ def problem_pair():
     table, _ = synthesize(truth, noise=0.02, seed=3, cycles=1, crank_angle=True)
     ds = load_dataset(table, period=60.0 / 496.0)
     pv = ParameterVector(params, ["subsidence", "reciprocating_mass", "rod_bending_stiffness"])
-    return [Problem(ds, pv, Simulator(params)) for _ in range(2)], pv, truth
+    return [Problem(ds, pv, Simulator(params)) for _ in range(2)], pv
 
 
 def test_a_fit_with_secant_jacobians_ends_at_the_same_minimum_with_fewer_simulations(problem_pair):
@@ -107,7 +108,7 @@ def test_a_fit_with_secant_jacobians_ends_at_the_same_minimum_with_fewer_simulat
     forward-difference Jacobians: 0.25 standard errors (from an exact Jacobian at the end,
     independent of both paths; a 95 % half-width is 2), and a cost within the optimiser's
     ``polish_tol`` (0.05, where 0.5 is one standard error). It computes fewer Jacobians."""
-    (p0, p3), pv, truth = problem_pair
+    (p0, p3), pv = problem_pair
     u0 = pv.to_u({"subsidence": 2.62e-4, "reciprocating_mass": 78.5,
                   "rod_bending_stiffness": 1.02 * 1.7e11 * np.pi * 0.05 ** 4 / 64})
     ends = []
